@@ -1,0 +1,36 @@
+# The whole set-up: `make demo` runs the main job end to end, `make test` every check.
+# Both create .venv when missing; torch==2.13.0 goes in first (the local CPU build; an
+# unpinned torch would pull a multi-GB CUDA build).
+
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.csched-installed
+
+.PHONY: install test lint unit bench demo clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+unit: install
+	$(PY) -m pytest tests -n 2 -p no:benchmark
+
+bench: install
+	$(PY) -m pytest benchmarks --benchmark-only --benchmark-json=build/benchmarks.json
+
+test: lint unit bench
+
+demo: install
+	$(PY) scripts/demo.py
+
+clean:
+	rm -rf build .pytest_cache .ruff_cache

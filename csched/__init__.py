@@ -1,0 +1,105 @@
+"""csched core: the cart-pole plant, its three controllers, observation, reward, rollouts, metrics,
+the scheduler policy and its artifact. Pure and vectorised over states of shape (N, 4)."""
+
+from .artifact import FORMAT_NAME, FORMAT_VERSION, PolicyArtifact, load_policy, save_policy
+from .controllers import DEFAULT_GAINS, all_forces, controller_force, linear_force, sliding_mode_force
+from .design import discrete_lqr, discretise, linearise
+from .errors import (
+    ConfigError,
+    CschedError,
+    DeadlineError,
+    InputError,
+    OperationError,
+    PolicyFileError,
+)
+from .initial import (
+    BENCHMARK_N,
+    BENCHMARK_SEED,
+    REFERENCE_IC,
+    benchmark_ics,
+    load_ics,
+    radius_ics,
+    save_ics,
+)
+from .metrics import Summary, raw_costs, summarize, switches
+from .observation import OBS_NAMES, observe
+from .params import (
+    CONTROLLERS,
+    FORCE_WEIGHTS,
+    LQR,
+    SCHEDULER_WEIGHTS,
+    SM,
+    VF,
+    ControllerGains,
+    CostParams,
+    PlantParams,
+    PreferenceParams,
+    RewardWeights,
+)
+from .plant import DEFAULT_PLANT, as_states, failed, step
+from .policy import SchedulerPolicy
+from .reward import preference_probs, preference_scores, shaped_reward
+from .rollout import Trajectory, rollout
+from .schedulers import ConstantScheduler, PolicyScheduler, PreferenceScheduler, Scheduler
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BENCHMARK_N",
+    "BENCHMARK_SEED",
+    "CONTROLLERS",
+    "DEFAULT_GAINS",
+    "DEFAULT_PLANT",
+    "FORCE_WEIGHTS",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "LQR",
+    "REFERENCE_IC",
+    "SCHEDULER_WEIGHTS",
+    "SM",
+    "VF",
+    "ConfigError",
+    "ConstantScheduler",
+    "ControllerGains",
+    "CostParams",
+    "CschedError",
+    "DeadlineError",
+    "InputError",
+    "OBS_NAMES",
+    "OperationError",
+    "PlantParams",
+    "PolicyArtifact",
+    "PolicyFileError",
+    "PolicyScheduler",
+    "PreferenceParams",
+    "PreferenceScheduler",
+    "RewardWeights",
+    "Scheduler",
+    "SchedulerPolicy",
+    "Summary",
+    "Trajectory",
+    "all_forces",
+    "as_states",
+    "benchmark_ics",
+    "controller_force",
+    "discrete_lqr",
+    "discretise",
+    "failed",
+    "linear_force",
+    "linearise",
+    "load_ics",
+    "load_policy",
+    "observe",
+    "preference_probs",
+    "preference_scores",
+    "radius_ics",
+    "raw_costs",
+    "rollout",
+    "save_ics",
+    "save_policy",
+    "shaped_reward",
+    "sliding_mode_force",
+    "step",
+    "summarize",
+    "switches",
+]

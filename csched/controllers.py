@@ -1,0 +1,60 @@
+"""The three classic controllers of SPEC §3 (SM, VF, LQR), vectorised, and force-by-index."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import CONTROLLERS, ControllerGains, PlantParams
+from .plant import DEFAULT_PLANT
+
+DEFAULT_GAINS = ControllerGains()
+
+
+def linear_force(states: np.ndarray, gain: tuple[float, ...]) -> np.ndarray:
+    """u = -K s for a 4-vector gain K."""
+    return -(states @ np.asarray(gain, dtype=np.float64))
+
+
+def sliding_mode_force(
+    states: np.ndarray, gains: ControllerGains = DEFAULT_GAINS, p: PlantParams = DEFAULT_PLANT
+) -> np.ndarray:
+    """Sliding-mode swing-up law on sigma = dtheta + lambda theta (its model ignores pole damping)."""
+    dx, th, dth = states[:, 1], states[:, 2], states[:, 3]
+    m, l = p.m, p.l
+    s, c = np.sin(th), np.cos(th)
+    dth_r = -gains.sm_lambda * dth
+    safe_c = np.where(np.abs(c) < 1e-3, 1.0, c)
+    ddx_r = np.where(
+        np.abs(c) < 1e-3, 0.0, (-p.inertia * dth_r + m * p.g * l * s) / (m * l * safe_c)
+    )
+    u_hat = (p.M + m) * ddx_r + m * l * c * dth_r - m * l * s * dth * dth + p.b * dx
+    sigma = dth + gains.sm_lambda * th
+    return u_hat + gains.sm_gamma * np.clip(sigma / gains.sm_phi, -1.0, 1.0)
+
+
+def all_forces(
+    states: np.ndarray, gains: ControllerGains = DEFAULT_GAINS, p: PlantParams = DEFAULT_PLANT
+) -> np.ndarray:
+    """(N, 3) unclipped forces of SM, VF and LQR, in CONTROLLERS order."""
+    return np.stack(
+        (
+            sliding_mode_force(states, gains, p),
+            linear_force(states, gains.vf),
+            linear_force(states, gains.lqr),
+        ),
+        axis=1,
+    )
+
+
+def controller_force(
+    states: np.ndarray,
+    index: np.ndarray | int,
+    gains: ControllerGains = DEFAULT_GAINS,
+    p: PlantParams = DEFAULT_PLANT,
+) -> np.ndarray:
+    """Force of controller `index` (per state) clipped to ±f_max; an index outside 0..2 gives 0 N."""
+    idx = np.broadcast_to(np.asarray(index), (states.shape[0],)).astype(np.int64)
+    forces = all_forces(states, gains, p)
+    valid = (idx >= 0) & (idx < len(CONTROLLERS))
+    chosen = np.take_along_axis(forces, np.where(valid, idx, 0)[:, None], axis=1)[:, 0]
+    return np.where(valid, np.clip(chosen, -p.f_max, p.f_max), 0.0)

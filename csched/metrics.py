@@ -1,0 +1,96 @@
+"""Benchmark metrics of SPEC §8: quadratic cost J with the failure penalty, switches, a summary."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from .params import CostParams
+from .rollout import Trajectory
+
+DEFAULT_COST = CostParams()
+
+
+def raw_costs(traj: Trajectory, cost: CostParams = DEFAULT_COST) -> np.ndarray:
+    """J = sum_k (s_k^T P s_k + R u_k^2) T + s_L^T P s_L over the steps each episode ran (L = length)."""
+    p = np.asarray(cost.p_diag)
+    mask = traj.active_mask()
+    stage = (traj.states[:, :-1] ** 2) @ p + cost.r * traj.forces**2
+    running = np.where(mask, stage, 0.0).sum(axis=1) * cost.T
+    last = traj.states[np.arange(traj.n), traj.length]
+    return running + (last**2) @ p
+
+
+def failure_penalty(raw: np.ndarray, failed: np.ndarray, cost: CostParams = DEFAULT_COST) -> float:
+    """max(1000, 10 x median J of the non-failed episodes); 1000 when every episode failed."""
+    ok = raw[~failed]
+    median = float(np.median(ok)) if ok.size else 0.0
+    return max(cost.min_penalty, cost.penalty_median_factor * median)
+
+
+def penalised_costs(
+    raw: np.ndarray, failed: np.ndarray, cost: CostParams = DEFAULT_COST
+) -> np.ndarray:
+    """Raw costs plus the failure penalty on the failed episodes."""
+    return raw + np.where(failed, failure_penalty(raw, failed, cost), 0.0)
+
+
+def switches(traj: Trajectory) -> np.ndarray:
+    """Controller changes per episode, over the steps it ran (force policies: 0)."""
+    idx = traj.indices.astype(np.int64)
+    changed = (idx[:, 1:] != idx[:, :-1]) & traj.active_mask()[:, 1:]
+    return changed.sum(axis=1)
+
+
+def mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
+    """Mean and its two-sided 95 % Student-t confidence interval."""
+    n = values.size
+    mean = float(values.mean()) if n else math.nan
+    if n < 2:
+        return mean, mean, mean
+    half = float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
+    return mean, mean - half, mean + half
+
+
+@dataclass
+class Summary:
+    """Per-scheduler benchmark figures (costs with the penalty unless named otherwise)."""
+
+    episodes: int
+    failures: int
+    fail_rate: float
+    mean_cost: float
+    mean_cost_ci95: tuple[float, float]
+    mean_cost_nonfail: float
+    switches_per_episode: float
+    cost_T: float
+    costs: np.ndarray
+    raw: np.ndarray
+    failed: np.ndarray
+    switches: np.ndarray
+
+
+def summarize(traj: Trajectory, cost: CostParams = DEFAULT_COST) -> Summary:
+    """All SPEC §8 figures for one scheduler's trajectories."""
+    raw = raw_costs(traj, cost)
+    costs = penalised_costs(raw, traj.failed, cost)
+    mean, lo, hi = mean_ci95(costs)
+    ok = raw[~traj.failed]
+    sw = switches(traj)
+    return Summary(
+        episodes=traj.n,
+        failures=int(traj.failed.sum()),
+        fail_rate=float(traj.failed.mean()),
+        mean_cost=mean,
+        mean_cost_ci95=(lo, hi),
+        mean_cost_nonfail=float(ok.mean()) if ok.size else math.nan,
+        switches_per_episode=float(sw.mean()),
+        cost_T=cost.T,
+        costs=costs,
+        raw=raw,
+        failed=traj.failed.copy(),
+        switches=sw,
+    )
