@@ -22,3 +22,30 @@ def pytest_runtest_makereport(item, call):  # noqa: ARG001
     if not reason.startswith(OPTIONAL_PREFIX):
         report.outcome = "failed"
         report.longrepr = f"skipped in CI (CSCHED_STRICT_SKIPS=1), which must not: {reason}"
+
+
+@pytest.fixture
+def policy_file(tmp_path):
+    """A freshly initialised (untrained, seeded) 5-64-64-3 index policy saved as a csched artifact."""
+    import torch
+
+    import csched as c
+
+    torch.manual_seed(0)
+    return c.save_policy(
+        tmp_path / "policy.pt", c.SchedulerPolicy(), trainer={"algorithm": "test-random"}
+    ).path
+
+
+@pytest.fixture
+def force_policy_file(tmp_path):
+    """A seeded, untrained force policy (n_out = 1) saved as a csched artifact."""
+    import torch
+
+    import csched as c
+
+    torch.manual_seed(1)
+    policy = c.SchedulerPolicy(n_out=1, activation="tanh")
+    return c.save_policy(
+        tmp_path / "force.pt", policy, action_kind="force", trainer={"algorithm": "test-random"}
+    ).path
