@@ -12,7 +12,7 @@ OPTIONAL_PREFIX = "optional:"
 
 
 @pytest.hookimpl(hookwrapper=True)
-def pytest_runtest_makereport(item, call):  # noqa: ARG001
+def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
     if not (STRICT and report.skipped) or hasattr(report, "wasxfail"):

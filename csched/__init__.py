@@ -2,7 +2,13 @@
 the scheduler policy and its artifact. Pure and vectorised over states of shape (N, 4)."""
 
 from .artifact import FORMAT_NAME, FORMAT_VERSION, PolicyArtifact, load_policy, save_policy
-from .controllers import DEFAULT_GAINS, all_forces, controller_force, linear_force, sliding_mode_force
+from .controllers import (
+    DEFAULT_GAINS,
+    all_forces,
+    controller_force,
+    linear_force,
+    sliding_mode_force,
+)
 from .design import discrete_lqr, discretise, linearise
 from .errors import (
     ConfigError,
@@ -54,6 +60,7 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "LQR",
+    "OBS_NAMES",
     "REFERENCE_IC",
     "SCHEDULER_WEIGHTS",
     "SM",
@@ -65,7 +72,6 @@ __all__ = [
     "CschedError",
     "DeadlineError",
     "InputError",
-    "OBS_NAMES",
     "OperationError",
     "PlantParams",
     "PolicyArtifact",

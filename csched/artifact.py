@@ -182,9 +182,7 @@ def load_policy(path: str | Path) -> PolicyArtifact:
     _require(isinstance(state, dict), path, "state_dict is not a dict")
     for key, tensor in state.items():
         _require(isinstance(tensor, torch.Tensor), path, f"state_dict[{key!r}] is not a tensor")
-        _require(
-            bool(torch.isfinite(tensor).all()), path, f"weights {key!r} contain NaN or inf"
-        )
+        _require(bool(torch.isfinite(tensor).all()), path, f"weights {key!r} contain NaN or inf")
     try:
         policy.load_state_dict(state, strict=True)
     except RuntimeError as exc:
@@ -207,4 +205,3 @@ def load_policy(path: str | Path) -> PolicyArtifact:
     except (ConfigError, TypeError) as exc:
         raise PolicyFileError(path, str(exc)) from None
     return art
-

@@ -11,7 +11,9 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 
-def run_cli(prog: str, main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None) -> int:
+def run_cli(
+    prog: str, main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None
+) -> int:
     """Run `main(argv)`; a CschedError prints `prog: error: message` and returns 2, Ctrl-C 130."""
     try:
         return main(argv)

@@ -20,7 +20,7 @@ def linearise(p: PlantParams = DEFAULT_PLANT) -> tuple[np.ndarray, np.ndarray]:
     a = np.array(
         [
             [0.0, 1.0, 0.0, 0.0],
-            [0.0, -inertia * p.b / phi, -(m * l) ** 2 * p.g / phi, m * l * p.d / phi],
+            [0.0, -inertia * p.b / phi, -((m * l) ** 2) * p.g / phi, m * l * p.d / phi],
             [0.0, 0.0, 0.0, 1.0],
             [0.0, m * l * p.b / phi, mass * m * p.g * l / phi, -p.d * mass / phi],
         ]
@@ -29,7 +29,9 @@ def linearise(p: PlantParams = DEFAULT_PLANT) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def discretise(p: PlantParams = DEFAULT_PLANT, period: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def discretise(
+    p: PlantParams = DEFAULT_PLANT, period: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold (Ad, Bd) of the linearised plant over one control period."""
     a, b = linearise(p)
     t = p.period if period is None else period
@@ -56,7 +58,9 @@ def discrete_lqr(
     return k[0]
 
 
-def numeric_jacobian(p: PlantParams = DEFAULT_PLANT, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def numeric_jacobian(
+    p: PlantParams = DEFAULT_PLANT, eps: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray]:
     """Finite-difference (Ad, Bd) of one control period of the nonlinear `step` at the origin."""
     base = np.zeros((1, 4))
     ad = np.zeros((4, 4))

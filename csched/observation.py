@@ -7,7 +7,13 @@ import numpy as np
 from .params import PlantParams
 from .plant import DEFAULT_PLANT
 
-OBS_NAMES: tuple[str, ...] = ("x/x_max", "dx/v_max", "cos(theta)", "sin(theta)", "dtheta/dtheta_max")
+OBS_NAMES: tuple[str, ...] = (
+    "x/x_max",
+    "dx/v_max",
+    "cos(theta)",
+    "sin(theta)",
+    "dtheta/dtheta_max",
+)
 OBS_MAP_ID = "csched-obs-v1"
 """Names this map in policy files and exports, so a consumer can refuse one it does not know."""
 

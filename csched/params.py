@@ -23,7 +23,7 @@ class PlantParams:
 
     M: float = 0.50  # cart mass, kg
     m: float = 0.20  # pole mass, kg
-    l: float = 0.30  # pivot to pole centre, m  # noqa: E741
+    l: float = 0.30  # pivot to pole centre, m
     b: float = 0.10  # cart friction, kg/s
     d: float = 0.01  # pole damping, N m s
     J: float = 6.0e-3  # pole inertia about its centre, kg m^2
@@ -108,7 +108,13 @@ SCHEDULER_WEIGHTS = RewardWeights()
 """Discrete scheduler reward (with the mode preference)."""
 
 FORCE_WEIGHTS = RewardWeights(
-    alive=8e-3, states=5e-3, prog=3e-3, center=2.5e-3, theta=2e-3, origin=1.5e-3, pref=0.0,
+    alive=8e-3,
+    states=5e-3,
+    prog=3e-3,
+    center=2.5e-3,
+    theta=2e-3,
+    origin=1.5e-3,
+    pref=0.0,
     force=2.5e-4,
 )
 """Continuous baseline reward: no preference term, a force penalty."""
