@@ -25,7 +25,7 @@ unit: install
 	$(PY) -m pytest tests -n 2 -p no:benchmark
 
 bench: install
-	$(PY) -m pytest benchmarks --benchmark-only --benchmark-json=build/benchmarks.json
+	$(PY) -m pytest benchmarks --benchmark-columns=min,median,mean,stddev,rounds --benchmark-json=build/benchmarks.json
 
 test: lint unit bench
 

@@ -1,0 +1,111 @@
+"""Gymnasium envs and the batched VecEnv: API contracts and agreement with the core rollout."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import csched as c
+from csched.trainer import (
+    FORCE_ENV_ID,
+    SCHEDULER_ENV_ID,
+    BatchedCartPoleVecEnv,
+    CartPoleSchedulerEnv,
+)
+
+
+@pytest.mark.parametrize("env_id", [SCHEDULER_ENV_ID, FORCE_ENV_ID])
+def test_registered_envs_pass_gymnasium_check(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert set(info) >= {"state", "force", "index", "scores"}
+    obs, r, term, trunc, info = env.step(env.action_space.sample())
+    assert info["scores"].shape == (3,) and np.isfinite(r)
+
+
+def test_sb3_env_checker_accepts_scheduler_env():
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    sb3_check(CartPoleSchedulerEnv(), warn=True)
+
+
+def test_difficulty_scales_reward_and_ics():
+    env = CartPoleSchedulerEnv(difficulty=0.02)
+    env.reset(seed=1)
+    assert np.linalg.norm(env.unwrapped.sim.states[0] / [1.5, 2.75, 0.525, 1.5]) <= 0.02
+    rewards = []
+    for d in (0.5, 1.0):
+        env.reset(options={"difficulty": d, "state": [0.1, 0.0, 0.1, 0.0]})
+        rewards.append(env.step(2)[1])
+    assert rewards[1] == pytest.approx(2 * rewards[0])
+    with pytest.raises(c.ConfigError):
+        env.set_difficulty(1.5)
+
+
+def test_episode_truncates_after_500_steps():
+    env = CartPoleSchedulerEnv()
+    env.reset(options={"state": [0.0, 0.0, 0.01, 0.0]})
+    for k in range(500):
+        _, _, term, trunc, _ = env.step(c.LQR)
+        assert not term
+        assert trunc == (k == 499)
+
+
+def test_rollout_returns_match_env_rewards():
+    from csched.trainer import CartPoleSchedulerEnv
+
+    env = CartPoleSchedulerEnv(difficulty=0.5)
+    ic = np.array([0.2, -0.3, 0.25, 0.5])
+    env.reset(options={"state": ic})
+    sched = c.PreferenceScheduler()
+    total, info = 0.0, {"state": ic}
+    for _ in range(500):
+        _, r, term, trunc, info = env.step(int(sched(info["state"][None])[0]))
+        total += r
+        if term or trunc:
+            break
+    tr = c.rollout(ic[None], sched, weights=c.SCHEDULER_WEIGHTS, difficulty=0.5)
+    assert tr.returns[0] == pytest.approx(total, rel=1e-9)
+
+
+def test_vecenv_steps_like_single_envs_and_auto_resets():
+    n = 6
+    venv = BatchedCartPoleVecEnv(n, difficulty=1.0, seed=5)
+    venv.reset()
+    start = venv.sim.states.copy()
+    singles = [CartPoleSchedulerEnv() for _ in range(n)]
+    for env, s0 in zip(singles, start, strict=True):
+        env.reset(options={"state": s0})
+    rng = np.random.default_rng(0)
+    done_seen = False
+    for _ in range(300):
+        a = rng.choice(3, n, p=[0.8, 0.1, 0.1])  # mostly SM: some episodes fail
+        obs, rew, dones, infos = venv.step(a)
+        for i, env in enumerate(singles):
+            o, r, term, trunc, _ = env.step(int(a[i]))
+            assert rew[i] == pytest.approx(r, rel=1e-6)
+            if dones[i]:
+                done_seen = True
+                np.testing.assert_allclose(infos[i]["terminal_observation"], o)
+                assert infos[i]["is_success"] is False and infos[i]["episode"]["l"] >= 1
+                env.reset(options={"state": venv.sim.states[i]})
+            else:
+                np.testing.assert_allclose(obs[i], o)
+    assert done_seen
+
+
+def test_vecenv_per_env_difficulty():
+    venv = BatchedCartPoleVecEnv(4, difficulty=0.1, seed=0)
+    venv.set_difficulty(0.9, indices=[1, 3])
+    assert venv.get_attr("difficulty") == [0.1, 0.9, 0.1, 0.9]
+    venv.env_method("set_difficulty", 0.5, indices=[0])
+    assert venv.get_attr("difficulty", indices=[0]) == [0.5]
+
+
+def test_vecenv_trains_with_sb3():
+    from stable_baselines3 import DQN, PPO
+
+    venv = BatchedCartPoleVecEnv(4, seed=0)
+    PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0).learn(256)
+    DQN("MlpPolicy", BatchedCartPoleVecEnv(4, seed=0), learning_starts=50, seed=0).learn(200)
