@@ -1,0 +1,260 @@
+"""Compile a generated header into a host shared library and call it through ctypes.
+
+This is how Python proves the C matches (csched.export.verify) and how csched.runtime runs the
+C backend. Builds are cached by content hash, so a repeated call costs a file lookup.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from csched.errors import InputError, OperationError
+
+from .cgen import check_prefix
+from .cheader import DEFAULT_PREFIX
+
+CACHE_ENV = "CSCHED_EXPORT_CACHE"
+"""Environment variable overriding where compiled libraries are cached."""
+
+_SHIM = """/* ctypes shim around {p}.h: batch loops run in C, one foreign call per batch. */
+#define _POSIX_C_SOURCE 199309L
+#include <stdint.h>
+#include <time.h>
+#include "{p}.h"
+
+void {p}_ffi_observe_batch(const float *s, int64_t n, float *obs)
+{{
+    int64_t i;
+    for (i = 0; i < n; ++i) {p}_observe(s + 4 * i, obs + 5 * i);
+}}
+
+void {p}_ffi_logits_batch(const float *obs, int64_t n, float *out)
+{{
+    int64_t i;
+    for (i = 0; i < n; ++i) {p}_logits(obs + 5 * i, out + {P}_N_OUT * i);
+}}
+
+int {p}_ffi_n_out(void) {{ return {P}_N_OUT; }}
+
+float {p}_ffi_force(int index, const float *s) {{ return {p}_force(index, s); }}
+
+void {p}_ffi_force_batch(const int64_t *index, const float *s, int64_t n, float *out)
+{{
+    int64_t i;
+    for (i = 0; i < n; ++i) out[i] = {p}_force((int)index[i], s + 4 * i);
+}}
+
+int {p}_ffi_step(const float *s, float *u) {{ return {p}_step(s, u); }}
+
+void {p}_ffi_step_batch(const float *s, int64_t n, int64_t *index, float *u)
+{{
+    int64_t i;
+    for (i = 0; i < n; ++i) index[i] = {p}_step(s + 4 * i, u + i);
+}}
+
+#if {P}_IS_FORCE_POLICY
+void {p}_ffi_policy_force_batch(const float *s, int64_t n, float *out)
+{{
+    int64_t i;
+    for (i = 0; i < n; ++i) out[i] = {p}_policy_force(s + 4 * i);
+}}
+#define {P}_BENCH_CALL(s) ((int){p}_policy_force(s))
+#else
+int {p}_ffi_select(const float *s) {{ return {p}_select(s); }}
+
+void {p}_ffi_select_batch(const float *s, int64_t n, int64_t *out)
+{{
+    int64_t i;
+    for (i = 0; i < n; ++i) out[i] = {p}_select(s + 4 * i);
+}}
+#define {P}_BENCH_CALL(s) {p}_select(s)
+#endif
+
+/* Nanoseconds per policy call, timed in C over `reps` passes through n states. */
+double {p}_ffi_bench(const float *s, int64_t n, int64_t reps)
+{{
+    struct timespec t0, t1;
+    volatile int sink = 0;
+    int64_t r, i;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (r = 0; r < reps; ++r)
+        for (i = 0; i < n; ++i) sink += {P}_BENCH_CALL(s + 4 * i);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    (void)sink;
+    return ((double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec))
+        / (double)(n * reps);
+}}
+"""
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries live: $CSCHED_EXPORT_CACHE, else <tmp>/csched-export-cache."""
+    return Path(os.environ.get(CACHE_ENV) or Path(tempfile.gettempdir()) / "csched-export-cache")
+
+
+def shim_source(prefix: str) -> str:
+    """The C shim that exports batch entry points for `prefix`."""
+    return _SHIM.format(p=prefix, P=prefix.upper())
+
+
+def build_shared(
+    header_path: str | Path,
+    prefix: str = DEFAULT_PREFIX,
+    out_dir: str | Path | None = None,
+    cc: str = "gcc",
+    opt: str = "-O2",
+) -> Path:
+    """Compile `header_path` with the shim into a shared library; cached by content hash.
+
+    Raises OperationError when the compiler is missing or the build fails.
+    """
+    p = check_prefix(prefix)
+    try:
+        header = Path(header_path).read_text()
+    except OSError as exc:
+        raise InputError(f"{header_path}: cannot read the header ({exc.strerror})") from None
+    if shutil.which(cc) is None:
+        raise OperationError(f"C compiler {cc!r} not found (apt install gcc, or pass cc=...)")
+    shim = shim_source(p)
+    key = hashlib.sha256("\0".join((header, shim, cc, opt)).encode()).hexdigest()[:20]
+    target_dir = Path(out_dir) if out_dir is not None else cache_dir()
+    lib = target_dir / f"lib{p}-{key}.so"
+    if lib.exists():
+        return lib
+    target_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="csched-build-", dir=target_dir) as tmp:
+        (Path(tmp) / f"{p}.h").write_text(header)
+        (Path(tmp) / "shim.c").write_text(shim)
+        out = Path(tmp) / "lib.so"
+        cmd = [cc, *opt.split(), "-std=c99", "-shared", "-fPIC", "shim.c", "-o", str(out), "-lm"]
+        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+            raise OperationError(f"compiling {header_path} with {cc} failed: {first}")
+        os.replace(out, lib)
+    return lib
+
+
+def _f32(a: np.ndarray, cols: int, what: str) -> np.ndarray:
+    arr = np.ascontiguousarray(a, dtype=np.float32)
+    if arr.ndim != 2 or arr.shape[1] != cols:
+        raise InputError(f"{what} must have shape (N, {cols}), got {np.shape(a)}")
+    return arr
+
+
+_F = ctypes.POINTER(ctypes.c_float)
+_I64 = ctypes.POINTER(ctypes.c_int64)
+
+
+def _ptr(a: np.ndarray, kind: type) -> ctypes._Pointer:
+    return a.ctypes.data_as(kind)
+
+
+class CPolicy:
+    """The compiled header, called through ctypes; states are rounded to float32 like on a target."""
+
+    def __init__(self, lib_path: str | Path, prefix: str = DEFAULT_PREFIX) -> None:
+        self.prefix = check_prefix(prefix)
+        self.path = Path(lib_path)
+        try:
+            self.lib = ctypes.CDLL(str(self.path))
+        except OSError as exc:
+            raise OperationError(f"cannot load {self.path}: {exc}") from None
+        self.is_force = not hasattr(self.lib, f"{self.prefix}_ffi_select")
+        self.n_out = int(self._fn("n_out", ctypes.c_int)())
+
+    def _fn(self, name: str, restype: object, *argtypes: object) -> ctypes._CFuncPtr:
+        fn = getattr(self.lib, f"{self.prefix}_ffi_{name}")
+        fn.restype = restype
+        fn.argtypes = argtypes
+        return fn
+
+    def select(self, state: np.ndarray) -> int:
+        """The controller index for one state (x, dx, theta, dtheta)."""
+        return int(self.select_batch(np.asarray(state).reshape(1, 4))[0])
+
+    def select_batch(self, states: np.ndarray) -> np.ndarray:
+        """Indices (N,) int64 for states (N, 4), one C loop."""
+        if self.is_force:
+            raise InputError("a force policy selects no controller; use policy_force_batch")
+        s = _f32(states, 4, "states")
+        out = np.empty(s.shape[0], np.int64)
+        self._fn("select_batch", None, _F, ctypes.c_int64, _I64)(
+            _ptr(s, _F), s.shape[0], _ptr(out, _I64)
+        )
+        return out
+
+    def observe_batch(self, states: np.ndarray) -> np.ndarray:
+        """The C observation map, (N, 5) float32."""
+        s = _f32(states, 4, "states")
+        out = np.empty((s.shape[0], 5), np.float32)
+        self._fn("observe_batch", None, _F, ctypes.c_int64, _F)(
+            _ptr(s, _F), s.shape[0], _ptr(out, _F)
+        )
+        return out
+
+    def logits_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Network outputs (N, n_out) float32 for observations (N, 5)."""
+        o = _f32(obs, 5, "obs")
+        out = np.empty((o.shape[0], self.n_out), np.float32)
+        self._fn("logits_batch", None, _F, ctypes.c_int64, _F)(
+            _ptr(o, _F), o.shape[0], _ptr(out, _F)
+        )
+        return out
+
+    def force(self, index: int, state: np.ndarray) -> float:
+        """Force of controller `index` at one state, clipped; 0.0 for an invalid index."""
+        s = _f32(np.asarray(state).reshape(1, 4), 4, "state")
+        return float(self._fn("force", ctypes.c_float, ctypes.c_int, _F)(int(index), _ptr(s, _F)))
+
+    def force_batch(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Forces (N,) float32 of controllers `index` (N,) at states (N, 4)."""
+        s = _f32(states, 4, "states")
+        idx = np.ascontiguousarray(np.broadcast_to(index, (s.shape[0],)), dtype=np.int64)
+        out = np.empty(s.shape[0], np.float32)
+        self._fn("force_batch", None, _I64, _F, ctypes.c_int64, _F)(
+            _ptr(idx, _I64), _ptr(s, _F), s.shape[0], _ptr(out, _F)
+        )
+        return out
+
+    def policy_force_batch(self, states: np.ndarray) -> np.ndarray:
+        """A force policy's own forces (N,) float32."""
+        if not self.is_force:
+            raise InputError("an index policy has no own force; use step or force_batch")
+        s = _f32(states, 4, "states")
+        out = np.empty(s.shape[0], np.float32)
+        self._fn("policy_force_batch", None, _F, ctypes.c_int64, _F)(
+            _ptr(s, _F), s.shape[0], _ptr(out, _F)
+        )
+        return out
+
+    def step(self, state: np.ndarray) -> tuple[int, float]:
+        """One control period: (index, force); index is -1 for a force policy."""
+        s = _f32(np.asarray(state).reshape(1, 4), 4, "state")
+        u = ctypes.c_float()
+        index = self._fn("step", ctypes.c_int, _F, _F)(_ptr(s, _F), ctypes.byref(u))
+        return int(index), float(u.value)
+
+    def step_batch(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(indices (N,) int64, forces (N,) float32) for states (N, 4)."""
+        s = _f32(states, 4, "states")
+        idx = np.empty(s.shape[0], np.int64)
+        u = np.empty(s.shape[0], np.float32)
+        self._fn("step_batch", None, _F, ctypes.c_int64, _I64, _F)(
+            _ptr(s, _F), s.shape[0], _ptr(idx, _I64), _ptr(u, _F)
+        )
+        return idx, u
+
+    def bench_ns(self, states: np.ndarray, reps: int = 100) -> float:
+        """Nanoseconds per policy call (select, or policy_force), timed inside C."""
+        s = _f32(states, 4, "states")
+        fn = self._fn("bench", ctypes.c_double, _F, ctypes.c_int64, ctypes.c_int64)
+        return float(fn(_ptr(s, _F), s.shape[0], int(reps)))

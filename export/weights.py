@@ -1,0 +1,103 @@
+"""The network as plain float32 arrays, its int8 quantisation, and a numpy forward that emulates
+the generated C (float or int8) so closed-loop numbers can be computed without a compiler."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from csched.artifact import PolicyArtifact
+from csched.errors import ConfigError
+from csched.observation import observe
+
+INT8_MAX = 127
+
+
+@dataclass(frozen=True)
+class Dense:
+    """One layer y = W x + b; `weight` is (out, in) like torch; `qweight`/`scale` when quantised."""
+
+    weight: np.ndarray
+    bias: np.ndarray
+    qweight: np.ndarray | None = None
+    scale: np.ndarray | None = None
+
+    @property
+    def n_in(self) -> int:
+        return int(self.weight.shape[1])
+
+    @property
+    def n_out(self) -> int:
+        return int(self.weight.shape[0])
+
+
+def dense_layers(artifact: PolicyArtifact, int8: bool = False) -> list[Dense]:
+    """The artifact's Linear layers as float32 arrays (quantised too when `int8`); checks them."""
+    layers = []
+    for k, lin in enumerate(artifact.policy.linear_layers()):
+        w = lin.weight.detach().cpu().numpy().astype(np.float32)
+        b = lin.bias.detach().cpu().numpy().astype(np.float32)
+        if not (np.isfinite(w).all() and np.isfinite(b).all()):
+            raise ConfigError(f"layer {k} of the policy holds NaN or inf weights; nothing exported")
+        layers.append(quantise(w, b) if int8 else Dense(w, b))
+    if layers[0].n_in != 5:
+        raise ConfigError(f"the network takes {layers[0].n_in} inputs; csched exports need 5")
+    return layers
+
+
+def quantise(weight: np.ndarray, bias: np.ndarray) -> Dense:
+    """Symmetric per-output-channel int8: q = round(w / s), s = max|w_row| / 127 (1 for a zero row)."""
+    peak = np.abs(weight).max(axis=1)
+    scale = np.where(peak > 0, peak / INT8_MAX, 1.0).astype(np.float32)
+    q = np.clip(np.rint(weight / scale[:, None]), -INT8_MAX, INT8_MAX).astype(np.int8)
+    return Dense(weight, bias, q, scale)
+
+
+def forward(
+    layers: list[Dense], obs: np.ndarray, activation: str, int8: bool = False
+) -> np.ndarray:
+    """float32 forward pass as the C computes it: int8 accumulates sum(q x) in float, then * s + b."""
+    h = np.asarray(obs, dtype=np.float32)
+    for k, layer in enumerate(layers):
+        if int8:
+            h = (h @ layer.qweight.T.astype(np.float32)) * layer.scale + layer.bias
+        else:
+            h = h @ layer.weight.T + layer.bias
+        if k < len(layers) - 1:
+            h = np.maximum(h, np.float32(0)) if activation == "relu" else np.tanh(h)
+    return h.astype(np.float32)
+
+
+class NumpyScheduler:
+    """A scheduler running the numpy emulation of the exported net (int8 or float) for `rollout`."""
+
+    def __init__(self, artifact: PolicyArtifact, int8: bool = True) -> None:
+        self.layers = dense_layers(artifact, int8)
+        self.int8 = int8
+        self.activation = artifact.policy.activation
+        self.action_kind = artifact.action_kind
+        self.plant = artifact.plant
+        self.name = f"{artifact.name}-{'int8' if int8 else 'float'}"
+
+    def logits(self, states: np.ndarray) -> np.ndarray:
+        """Network outputs (N, n_out) for states (N, 4)."""
+        return forward(self.layers, observe(states, self.plant), self.activation, self.int8)
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        out = self.logits(states)
+        if self.action_kind == "force":
+            return self.plant.f_max * np.tanh(out[:, 0].astype(np.float64))
+        return np.argmax(out, axis=1)
+
+
+def source_sha256(artifact: PolicyArtifact) -> str:
+    """The policy file's sha256, or (for an unsaved artifact) a hash of its weights."""
+    if artifact.sha256:
+        return artifact.sha256
+    h = hashlib.sha256()
+    for lin in artifact.policy.linear_layers():
+        h.update(lin.weight.detach().cpu().numpy().astype(np.float32).tobytes())
+        h.update(lin.bias.detach().cpu().numpy().astype(np.float32).tobytes())
+    return h.hexdigest()
