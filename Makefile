@@ -20,6 +20,7 @@ $(STAMP): pyproject.toml
 lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 unit: install
 	$(PY) -m pytest tests -n 2 -p no:benchmark

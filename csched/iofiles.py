@@ -30,7 +30,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         tmp_path.unlink(missing_ok=True)
 
 
-def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> None:
+def atomic_write(path: str | Path, writer: Callable[[Path], object]) -> None:
     """Call `writer(tmp_path)` and move the result onto `path` atomically."""
     with atomic_path(path) as tmp:
         writer(tmp)

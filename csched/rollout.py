@@ -83,7 +83,7 @@ def rollout(
             None if accel_noise is None else accel_noise[:, k],
         )
         forces[:, k] = np.where(alive, u, 0.0)
-        if returns is not None:
+        if weights is not None and returns is not None:
             r, v_prev = shaped_reward(nxt, v_prev, difficulty, weights, idx, u, plant)
             returns += np.where(alive, r, 0.0)
         s = np.where(alive[:, None], nxt, s)
