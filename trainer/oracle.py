@@ -1,0 +1,157 @@
+"""The oracle bound: a receding-horizon search over controller indices, needing no training.
+
+Every `replan` control steps, for every live episode, it simulates a set of candidate plans
+to the end of the episode and commits the best one (survival first, then the SPEC §8 cost)
+for the next `replan` steps. A candidate is either a base policy from now on, or one
+controller held for `m * replan` steps (m = 1..holds) followed by a base policy. Because the
+remainder of the committed plan is itself a candidate at the next decision, the planned cost
+never rises, so with the full horizon the oracle ends no worse than any base policy on any
+IC: on the benchmark it fails no more often than `heuristic`. Planning uses the nominal model;
+noise and disturbances of the actual rollout are unknown to it, like to any scheduler.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+import csched as c
+from csched.errors import ConfigError
+from csched.metrics import DEFAULT_COST
+
+BASE_POLICIES = ("heuristic", "vf", "lqr")
+"""Base policies the oracle may finish a plan with."""
+
+_FAILED_SCORE = 1e12
+"""Score of a failing plan (minus its survival time), above any surviving plan's cost."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """Hold controller `index` for `hold` steps (0: none), then follow base policy `base`."""
+
+    index: int
+    hold: int
+    base: str
+
+
+def _base_index(name: str, states: np.ndarray, plant: c.PlantParams) -> np.ndarray:
+    """Controller index a base policy picks for each state."""
+    if name == "heuristic":
+        return np.argmax(c.preference_scores(states, plant), axis=1)
+    return np.full(states.shape[0], c.CONTROLLERS.index(name.upper()), dtype=np.int64)
+
+
+class OracleScheduler:
+    """Receding-horizon controller-index search, as a stateful scheduler for `c.rollout`.
+
+    Call `reset()` before each rollout: the oracle counts its calls to know the episode time.
+    `horizon=None` plans to the episode end (the no-worse-than-base guarantee needs it).
+    """
+
+    name = "oracle"
+    action_kind = "index"
+
+    def __init__(
+        self,
+        replan: int = 10,
+        holds: int = 3,
+        bases: tuple[str, ...] = BASE_POLICIES,
+        horizon: int | None = None,
+        plant: c.PlantParams = c.DEFAULT_PLANT,
+        gains: c.ControllerGains = c.DEFAULT_GAINS,
+        cost: c.CostParams = DEFAULT_COST,
+        progress: bool = True,
+    ) -> None:
+        if replan < 1 or holds < 0 or (horizon is not None and horizon < 1):
+            raise ConfigError("oracle: replan and horizon must be >= 1, holds >= 0")
+        unknown = set(bases) - set(BASE_POLICIES)
+        if not bases or unknown:
+            raise ConfigError(f"oracle: base policies must be among {', '.join(BASE_POLICIES)}")
+        self.replan, self.horizon = replan, horizon
+        self.plant, self.gains, self.cost = plant, gains, cost
+        self.show_progress = progress
+        self.candidates = [Candidate(-1, 0, b) for b in bases] + [
+            Candidate(i, m * replan, b)
+            for i in range(len(c.CONTROLLERS))
+            for m in range(1, holds + 1)
+            for b in bases
+        ]
+        self.reset()
+
+    def reset(self, progress: bool | None = None) -> None:
+        """Start a new episode: the next call is step 0; `progress` overrides the bar setting."""
+        if progress is not None:
+            self.show_progress = progress
+        self._k = self._planned_at = 0
+        self._chosen: np.ndarray | None = None
+        self._bar: tqdm | None = None
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        states = np.asarray(states, dtype=np.float64)
+        if self._k % self.replan == 0 or self._chosen is None or len(self._chosen) != len(states):
+            self._chosen = self.plan(states, self.plant.episode_steps - self._k)
+            self._planned_at = self._k
+            self._tick()
+        offset = np.full(len(states), self._k - self._planned_at)
+        self._k += 1
+        return self._act(states, self._chosen, offset)
+
+    def _tick(self) -> None:
+        """Advance the progress bar by one decision (created on the first one)."""
+        if not self.show_progress:
+            return
+        if self._bar is None:
+            total = -(-self.plant.episode_steps // self.replan)
+            self._bar = tqdm(total=total, desc="oracle", unit="decision", leave=False)
+        self._bar.update()
+        if self._bar.n >= self._bar.total:
+            self._bar.close()
+
+    def _act(self, states: np.ndarray, cand: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Index of candidate `cand[j]` at `t[j]` steps into its plan, for each state j."""
+        hold_idx = np.array([k.index for k in self.candidates])[cand]
+        hold_len = np.array([k.hold for k in self.candidates])[cand]
+        bases = np.array([k.base for k in self.candidates])[cand]
+        idx = np.where(t < hold_len, hold_idx, 0)
+        for name in np.unique(bases[t >= hold_len]):
+            rows = (t >= hold_len) & (bases == name)
+            idx[rows] = _base_index(str(name), states[rows], self.plant)
+        return idx
+
+    def plan(self, states: np.ndarray, remaining: int) -> np.ndarray:
+        """For each state, the candidate (index into `candidates`) with the best simulated outcome."""
+        n, n_cand = len(states), len(self.candidates)
+        best = np.zeros(n, dtype=np.int64)
+        live = np.flatnonzero(~c.failed(states, self.plant))
+        steps = remaining if self.horizon is None else min(remaining, self.horizon)
+        if live.size == 0 or steps <= 0:
+            return best
+        scores = self.simulate(
+            np.repeat(states[live], n_cand, axis=0), np.tile(np.arange(n_cand), live.size), steps
+        )
+        best[live] = np.argmin(scores.reshape(live.size, n_cand), axis=1)
+        return best
+
+    def simulate(self, s: np.ndarray, cand: np.ndarray, steps: int) -> np.ndarray:
+        """Cost (SPEC §8, no penalty) of following each row's candidate for `steps`; failures score high."""
+        p_diag = np.asarray(self.cost.p_diag)
+        score = np.zeros(len(s))
+        rows = np.arange(len(s))
+        acc = np.zeros(len(s))
+        for t in range(steps):
+            idx = self._act(s, cand, np.full(len(s), t))
+            u = c.controller_force(s, idx, self.gains, self.plant)
+            acc += ((s**2) @ p_diag + self.cost.r * u**2) * self.cost.T
+            s = c.step(s, u, self.plant)
+            down = c.failed(s, self.plant)
+            if down.any():
+                score[rows[down]] = _FAILED_SCORE - t
+                keep = ~down
+                s, cand, rows, acc = s[keep], cand[keep], rows[keep], acc[keep]
+                if rows.size == 0:
+                    return score
+        score[rows] = acc + (s**2) @ p_diag
+        return score
