@@ -1,0 +1,89 @@
+"""Policy backends: one interface, `select(state) -> controller index`, for torch, onnxruntime and C.
+
+A backend answers for ONE raw state (x, dx, theta, dtheta) at a time, as a 10 ms loop asks.
+Backends are found by name in a small registry and imported lazily, so the C or ONNX machinery
+loads only when used; add one with `register_backend`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+import csched as c
+from csched.artifact import PolicyArtifact
+from csched.errors import ConfigError
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """Picks a controller index for one raw state; `name` labels reports."""
+
+    name: str
+
+    def select(self, state: Sequence[float]) -> int:
+        """Controller index (0 SM, 1 VF, 2 LQR) for the state (x, dx, theta, dtheta)."""
+        ...
+
+
+_REGISTRY: dict[str, str] = {
+    "torch": "csched.runtime.backends:TorchBackend",
+    "onnx": "csched.runtime.backend_onnx:OnnxBackend",
+    "c": "csched.runtime.backend_c:CBackend",
+}
+
+
+def register_backend(name: str, target: str) -> None:
+    """Register a backend class as "module:Class"; it is built as `Class(artifact, **options)`."""
+    _REGISTRY[name] = target
+
+
+def backend_names() -> list[str]:
+    """Registered backend names."""
+    return sorted(_REGISTRY)
+
+
+def as_artifact(artifact: PolicyArtifact | str | Path) -> PolicyArtifact:
+    """An index-policy artifact, loading a path with `c.load_policy` (raises PolicyFileError)."""
+    art = artifact if isinstance(artifact, PolicyArtifact) else c.load_policy(artifact)
+    if art.action_kind != "index":
+        raise ConfigError(
+            f"{art.name}: the runtime runs index schedulers (action_kind 'index'); "
+            f"this policy outputs a {art.action_kind!r}"
+        )
+    return art
+
+
+def make_backend(name: str, artifact: PolicyArtifact | str | Path, **options: Any) -> Backend:
+    """Build backend `name` ("torch", "onnx", "c") for a policy artifact or policy file path.
+
+    Options go to the backend (e.g. `work_dir` for the C and ONNX builds). Raises ConfigError
+    for an unknown name or a force policy, PolicyFileError for a bad file.
+    """
+    if name not in _REGISTRY:
+        raise ConfigError(f"unknown backend {name!r}; choose from {', '.join(backend_names())}")
+    module, cls = _REGISTRY[name].split(":")
+    return getattr(importlib.import_module(module), cls)(as_artifact(artifact), **options)
+
+
+class TorchBackend:
+    """The artifact's torch module, single-threaded, under inference mode."""
+
+    name = "torch"
+
+    def __init__(self, artifact: PolicyArtifact, threads: int | None = 1) -> None:
+        """`threads` sets torch's (process-wide) intra-op thread count; None leaves it."""
+        if threads is not None:
+            torch.set_num_threads(threads)
+        self.policy = artifact.policy.eval()
+        self.plant = artifact.plant
+
+    def select(self, state: Sequence[float]) -> int:
+        obs = c.observe(np.asarray(state, dtype=np.float64).reshape(1, 4), self.plant)
+        with torch.inference_mode():
+            return int(torch.argmax(self.policy(torch.from_numpy(obs)), dim=1))

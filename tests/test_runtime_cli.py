@@ -1,0 +1,58 @@
+"""csched-run: a short real run writes the stats JSON; bad input is one line and exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from csched.runtime.cli import main
+
+
+def test_short_torch_run_prints_tables_and_writes_json(policy_file, tmp_path, capsys):
+    out = tmp_path / "run.json"
+    rc = main([str(policy_file), "--backend", "torch", "--duration", "0.3", "--json", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "deadline stats  backend=torch" in text and "control" in text and "realtime" in text
+    d = json.loads(out.read_text())
+    assert d["ticks"] + d["skipped"] == 30 and d["period_ms"] == 10.0 and d["backend"] == "torch"
+    assert {"p50", "p99", "max"} <= set(d["compute_us"]) and d["compute_us"]["p50"] > 0
+    assert d["control"]["partial_episode_steps"] == 30 and d["control"]["episodes"] == 0
+
+
+def test_inject_report_names_the_fallback_ticks(policy_file, tmp_path):
+    out = tmp_path / "inject.json"
+    args = [str(policy_file), "--backend", "torch", "--duration", "0.5", "--json", str(out)]
+    assert main([*args, "--inject-delay-ms", "15", "--inject-every", "20"]) == 0
+    d = json.loads(out.read_text())
+    assert d["inject"]["ticks"] == 2
+    assert {19, 39} <= set(d["fallback_ticks"])  # the stalls always miss; load may add others
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--inject-every", "5"], "go together"),
+        (["--duration", "0"], "--duration must be > 0"),
+        (["--fallback", "PID"], "fallback must be"),
+        (["--period-ms", "10", "--budget-ms", "20"], "budget must be"),
+    ],
+)
+def test_bad_flags_are_one_line_errors(policy_file, capsys, extra, message):
+    assert main([str(policy_file), "--backend", "torch", *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_missing_foreign_and_force_policies_are_refused(tmp_path, force_policy_file, capsys):
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a policy")
+    for path, message in (
+        (tmp_path / "none.pt", "no such file"),
+        (junk, "junk.pt: "),
+        (force_policy_file, "index schedulers"),
+    ):
+        assert main([str(path), "--backend", "torch", "--duration", "0.1"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("csched-run: error:") and message in err

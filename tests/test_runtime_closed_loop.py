@@ -1,0 +1,113 @@
+"""The closed loop on a FakeClock: same physics as `c.rollout`, skipped ticks hold the force,
+injected stalls fall back on exactly those ticks; the torch backend matches the scheduler."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import csched as c
+from csched.errors import ConfigError
+from csched.runtime import (
+    FakeClock,
+    FixedStepLoop,
+    PlantSim,
+    TorchBackend,
+    backend_names,
+    inject_delay,
+    injected_ticks,
+    make_backend,
+    run_closed_loop,
+)
+
+MS = 1_000_000
+
+
+class ConstantBackend:
+    """Always one controller; optionally takes fake time per call."""
+
+    name = "constant"
+
+    def __init__(self, index: int, clock: FakeClock | None = None, cost_ns: int = 0) -> None:
+        self.index, self.clock, self.cost_ns = index, clock, cost_ns
+
+    def select(self, state) -> int:
+        if self.clock is not None:
+            self.clock.advance(self.cost_ns)
+        return self.index
+
+
+def test_plant_sim_reproduces_rollout_episode_by_episode():
+    ics = c.benchmark_ics()[:3]
+    sim = PlantSim(ics)
+    for _ in range(3 * c.DEFAULT_PLANT.episode_steps):
+        if len(sim.episodes) == 3:
+            break
+        sim.advance(c.VF)
+    traj = sim.trajectory()
+    ref = c.rollout(ics, c.ConstantScheduler(c.VF))
+    np.testing.assert_array_equal(traj.length, ref.length)
+    np.testing.assert_array_equal(traj.failed, ref.failed)
+    np.testing.assert_allclose(traj.states, ref.states, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c.summarize(traj).costs, c.summarize(ref).costs, rtol=1e-12)
+
+
+def test_closed_loop_runs_one_plant_period_per_release_including_skipped_ones():
+    clock = FakeClock()
+    loop = FixedStepLoop(0.01, clock=clock, max_misses=10)
+    backend = ConstantBackend(c.LQR, clock, 20_000)
+    res = run_closed_loop(
+        backend, loop, 1.0, c.benchmark_ics()[:1], inject_delay_s=0.025, inject_every=40
+    )
+    assert res.loop.skipped == 2  # ticks 39 and 79 overran by 2.5 periods
+    assert len(res.loop.records) + res.loop.skipped == 100
+    steps = sum(len(e[1]) for e in res.sim.episodes) + res.sim.partial_steps
+    assert steps == 100
+
+
+def test_injected_stalls_fall_back_exactly_there_and_the_schedule_stays_put():
+    clock = FakeClock()
+    loop = FixedStepLoop(0.01, clock=clock, max_misses=3)
+    res = run_closed_loop(
+        ConstantBackend(c.LQR, clock, 30_000),
+        loop,
+        6.0,
+        np.array([[0.0, 0.0, 0.05, 0.0]]),
+        inject_delay_s=0.015,
+        inject_every=50,
+    )
+    assert res.fallback_ticks == injected_ticks(600, 50)
+    assert res.loop.faults == 0 and res.loop.skipped == 0
+    assert all(r.release_ns == res.loop.t0_ns + r.tick * 10 * MS for r in res.loop.records)
+    assert res.summary is not None and res.summary.episodes == 1 and res.summary.failures == 0
+    assert res.sim.partial_steps == 100
+
+
+def test_inject_delay_only_on_its_ticks():
+    clock = FakeClock(read_cost_ns=1)
+    step = inject_delay(lambda k: 0, clock, 0.002, 3)
+    times = []
+    for k in range(7):
+        t = clock.now_ns()
+        step(k)
+        times.append(clock.now_ns() - t)
+    assert [k for k, dt in enumerate(times) if dt >= 2 * MS] == [2, 5]
+    with pytest.raises(ConfigError):
+        inject_delay(lambda k: 0, clock, 0.001, 0)
+
+
+def test_torch_backend_matches_the_vectorised_scheduler(policy_file):
+    art = c.load_policy(policy_file)
+    backend = make_backend("torch", policy_file)
+    assert isinstance(backend, TorchBackend) and backend.name == "torch"
+    states = c.radius_ics(200, 1.0, np.random.default_rng(5))
+    expected = art.scheduler()(states)
+    assert [backend.select(s) for s in states] == expected.tolist()
+
+
+def test_make_backend_refuses_unknown_names_and_force_policies(force_policy_file, policy_file):
+    assert {"c", "onnx", "torch"} <= set(backend_names())
+    with pytest.raises(ConfigError, match="unknown backend 'tpu'"):
+        make_backend("tpu", policy_file)
+    with pytest.raises(ConfigError, match="index schedulers"):
+        make_backend("torch", force_policy_file)
