@@ -26,6 +26,7 @@ unit: install
 	$(PY) -m pytest tests -n 2 -p no:benchmark
 
 bench: install
+	mkdir -p build
 	$(PY) -m pytest benchmarks --benchmark-columns=min,median,mean,stddev,rounds --benchmark-json=build/benchmarks.json
 
 test: lint unit bench
