@@ -1,0 +1,64 @@
+"""Scheduler specs: built-ins, policy files, CSNN files routed to their loader, foreign files."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+import torch
+
+import csched as c
+from csched.errors import ConfigError, PolicyFileError
+from csched.trainer.evaluate import eval_time_us, load_scheduler, load_schedulers
+
+
+@pytest.mark.parametrize(
+    ("spec", "name"), [("sm", "sm"), ("VF", "vf"), ("lqr", "lqr"), ("heuristic", "heuristic")]
+)
+def test_builtins(spec, name):
+    sched = load_scheduler(spec)
+    assert sched.name == name and sched.action_kind == "index"
+
+
+def test_policy_file_and_repeated_names(policy_file, force_policy_file):
+    a, b, f = load_schedulers([str(policy_file), str(policy_file), str(force_policy_file)])
+    assert (a.name, b.name, f.name) == ("policy", "policy-2", "force")
+    assert f.action_kind == "force"
+    states = c.benchmark_ics(5)
+    np.testing.assert_array_equal(a(states), c.load_policy(policy_file).scheduler()(states))
+
+
+def test_csnn_file_goes_to_its_loader(tmp_path, monkeypatch):
+    path = tmp_path / "net.pt"
+    torch.save({"format": "csched-csnn", "version": 1}, path)
+    seen = []
+
+    def load_csnn(p):
+        seen.append(p)
+        sched = c.ConstantScheduler(c.LQR)
+        sched.name = ""
+        return sched
+
+    fake = types.ModuleType("csched.trainer.csnn")
+    fake.load_csnn = load_csnn
+    monkeypatch.setitem(sys.modules, "csched.trainer.csnn", fake)
+    sched = load_scheduler(str(path))
+    assert seen == [path] and sched.name == "net"
+
+
+def test_foreign_and_missing(tmp_path):
+    foreign = tmp_path / "f.pt"
+    torch.save([1, 2, 3], foreign)
+    with pytest.raises(PolicyFileError, match="not a csched policy"):
+        load_scheduler(str(foreign))
+    with pytest.raises(ConfigError, match="neither a built-in"):
+        load_scheduler(str(tmp_path / "missing.pt"))
+    with pytest.raises(ConfigError, match="at least one"):
+        load_schedulers([])
+
+
+def test_eval_time_is_a_positive_median():
+    us = eval_time_us(c.PreferenceScheduler(), c.benchmark_ics(10), calls=20)
+    assert 0 < us < 1e5

@@ -1,0 +1,90 @@
+"""Benchmark figures on hand-made episodes, against a hand computation; the report shapes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import csched as c
+from csched.trainer.evaluate import AUTHORS_COST, EvalResult, format_table, result_dict, to_json
+
+
+def hand_trajectory() -> c.Trajectory:
+    """Two 2-step episodes: #0 runs both steps (one switch), #1 fails in its first step."""
+    states = np.array(
+        [
+            [[0.1, 0.0, 0.2, 0.0], [0.1, 0.1, 0.1, 0.0], [0.0, 0.1, 0.0, 0.2]],
+            [[0.0, 1.0, 1.5, 3.0], [0.1, 1.0, 1.6, 3.0], [0.1, 1.0, 1.6, 3.0]],
+        ]
+    )
+    indices = np.array([[0, 2], [1, -1]], dtype=np.int8)
+    forces = np.array([[2.0, -1.0], [4.0, 0.0]])
+    return c.Trajectory(states, indices, forces, np.array([2, 1]), np.array([False, True]))
+
+
+def result_of(traj: c.Trajectory, name: str = "hand") -> EvalResult:
+    return EvalResult(
+        name, c.summarize(traj), c.summarize(traj, AUTHORS_COST), 12.5, traj.states[:, 0], traj
+    )
+
+
+def test_summary_matches_hand_computation():
+    traj = hand_trajectory()
+    # episode 0: stage costs (s'Ps + R u^2) T for k = 0, 1, plus the terminal s_2'P s_2
+    j0 = (0.01 + 5 * 0.04 + 0.01 * 4.0) * 0.01 + (0.01 + 0.01 + 5 * 0.01 + 0.01 * 1.0) * 0.01
+    j0 += 0.01 + 5 * 0.0 + 0.04
+    # episode 1: one stage (k = 0), terminal at its failing state s_1
+    j1 = (0.0 + 1.0 + 5 * 2.25 + 9.0 + 0.01 * 16.0) * 0.01 + (0.01 + 1.0 + 5 * 2.56 + 9.0)
+    s = c.summarize(traj)
+    assert s.raw == pytest.approx([j0, j1])
+    assert s.costs == pytest.approx([j0, j1 + 1000.0])  # 10 x median(j0) < 1000
+    assert (s.episodes, s.failures, s.fail_rate) == (2, 1, 0.5)
+    assert s.mean_cost == pytest.approx((j0 + j1 + 1000.0) / 2)
+    assert s.mean_cost_nonfail == pytest.approx(j0)
+    assert s.switches.tolist() == [1, 0]
+    assert s.switches_per_episode == 0.5
+    half = 12.706204736 * np.std(s.costs, ddof=1) / math.sqrt(2)  # t(0.975, 1)
+    assert s.mean_cost_ci95 == pytest.approx((s.mean_cost - half, s.mean_cost + half))
+
+
+def test_authors_T_only_scales_the_running_sum():
+    traj = hand_trajectory()
+    ours, theirs = c.summarize(traj), c.summarize(traj, AUTHORS_COST)
+    terminal = (traj.states[[0, 1], [2, 1]] ** 2) @ np.array([1, 1, 5, 1.0])
+    assert theirs.cost_T == 0.001
+    assert theirs.raw - terminal == pytest.approx((ours.raw - terminal) / 10)
+
+
+def test_json_has_exactly_the_issue_shape():
+    r = result_of(hand_trajectory())
+    doc = to_json([r], ics={"source": "hand"})
+    (entry,) = doc["results"]
+    assert set(entry) == {
+        "scheduler", "episodes", "failures", "fail_rate", "mean_cost", "mean_cost_ci95",
+        "mean_cost_nonfail", "switches_per_episode", "eval_us_per_call", "per_episode",
+    }  # fmt: skip
+    assert entry["per_episode"][1] == {
+        "x0": [0.0, 1.0, 1.5, 3.0],
+        "failed": True,
+        "cost": pytest.approx(r.summary.costs[1]),
+        "switches": 0,
+    }
+    assert entry["eval_us_per_call"] == 12.5
+    assert doc["cost_T"] == 0.01 and doc["authors_cost"]["T"] == 0.001
+    assert doc["authors_cost"]["results"][0]["mean_cost"] == pytest.approx(r.authors.mean_cost)
+    assert doc["ics"] == {"source": "hand"}
+
+
+def test_json_writes_null_for_missing_figures():
+    traj = hand_trajectory()
+    traj.failed[:] = True
+    entry = result_dict(result_of(traj))
+    assert entry["mean_cost_nonfail"] is None
+
+
+def test_table_lists_each_scheduler_and_the_cost_change():
+    a, b = result_of(hand_trajectory(), "alpha"), result_of(hand_trajectory(), "beta")
+    text = format_table([a, b], baseline=[a, b])
+    assert "alpha" in text and "beta" in text and "+0.0" in text and "T = 0.01" in text
