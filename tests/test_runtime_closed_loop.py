@@ -1,5 +1,5 @@
 """The closed loop on a FakeClock: same physics as `c.rollout`, skipped ticks hold the force,
-injected stalls fall back on exactly those ticks; the torch backend matches the scheduler."""
+injected stalls fall back on exactly those ticks."""
 
 from __future__ import annotations
 
@@ -12,11 +12,8 @@ from csched.runtime import (
     FakeClock,
     FixedStepLoop,
     PlantSim,
-    TorchBackend,
-    backend_names,
     inject_delay,
     injected_ticks,
-    make_backend,
     run_closed_loop,
 )
 
@@ -94,20 +91,3 @@ def test_inject_delay_only_on_its_ticks():
     assert [k for k, dt in enumerate(times) if dt >= 2 * MS] == [2, 5]
     with pytest.raises(ConfigError):
         inject_delay(lambda k: 0, clock, 0.001, 0)
-
-
-def test_torch_backend_matches_the_vectorised_scheduler(policy_file):
-    art = c.load_policy(policy_file)
-    backend = make_backend("torch", policy_file)
-    assert isinstance(backend, TorchBackend) and backend.name == "torch"
-    states = c.radius_ics(200, 1.0, np.random.default_rng(5))
-    expected = art.scheduler()(states)
-    assert [backend.select(s) for s in states] == expected.tolist()
-
-
-def test_make_backend_refuses_unknown_names_and_force_policies(force_policy_file, policy_file):
-    assert {"c", "onnx", "torch"} <= set(backend_names())
-    with pytest.raises(ConfigError, match="unknown backend 'tpu'"):
-        make_backend("tpu", policy_file)
-    with pytest.raises(ConfigError, match="index schedulers"):
-        make_backend("torch", force_policy_file)

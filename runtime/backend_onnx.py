@@ -1,0 +1,50 @@
+"""The onnxruntime backend: the exported ONNX graph (observation map included), one thread,
+sequential execution, so its latency is that of one core and does not fight the loop."""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+from csched.artifact import PolicyArtifact
+from csched.errors import OperationError
+from csched.export import export_onnx
+
+
+def single_thread_session(model_path: str | Path) -> ort.InferenceSession:
+    """An InferenceSession on the CPU with one intra-op and one inter-op thread, sequential."""
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    try:
+        return ort.InferenceSession(str(model_path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own unrelated exception types
+        raise OperationError(f"onnxruntime cannot load {model_path}: {exc}") from None
+
+
+class OnnxBackend:
+    """`select` by running the `index` output of the raw-state ONNX export."""
+
+    name = "onnx"
+
+    def __init__(self, artifact: PolicyArtifact, work_dir: str | Path | None = None) -> None:
+        """Export to `work_dir/<policy>.onnx` (default: a temporary file, removed once loaded)."""
+        if work_dir is None:
+            with tempfile.TemporaryDirectory(prefix="csched-onnx-") as tmp:
+                self.session = single_thread_session(
+                    export_onnx(artifact, Path(tmp) / "policy.onnx", raw_state=True)
+                )
+        else:
+            path = Path(work_dir) / f"{artifact.name}.onnx"
+            self.session = single_thread_session(export_onnx(artifact, path, raw_state=True))
+        self._state = np.zeros((1, 4), np.float32)
+
+    def select(self, state: Sequence[float]) -> int:
+        self._state[0] = state
+        return int(self.session.run(["index"], {"state": self._state})[0][0])
