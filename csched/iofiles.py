@@ -11,6 +11,16 @@ from pathlib import Path
 from .errors import ConfigError
 
 
+def _umask() -> int:
+    """The process umask (read by setting and restoring it, once, at import)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _umask()
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path; on success it replaces `path`, on error it is removed."""
@@ -25,6 +35,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.exists():
+            os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide outputs from others
         os.replace(tmp_path, target)
     finally:
         tmp_path.unlink(missing_ok=True)
