@@ -258,3 +258,17 @@ class CPolicy:
         s = _f32(states, 4, "states")
         fn = self._fn("bench", ctypes.c_double, _F, ctypes.c_int64, ctypes.c_int64)
         return float(fn(_ptr(s, _F), s.shape[0], int(reps)))
+
+
+class CScheduler:
+    """A compiled policy as a csched scheduler, so `c.rollout` runs the C itself in the loop."""
+
+    def __init__(self, c_policy: CPolicy, name: str = "c") -> None:
+        self.c_policy = c_policy
+        self.name = name
+        self.action_kind = "force" if c_policy.is_force else "index"
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        if self.c_policy.is_force:
+            return self.c_policy.policy_force_batch(states).astype(np.float64)
+        return self.c_policy.select_batch(states)

@@ -1,0 +1,130 @@
+"""The whole export as one call: stage files beside the output, verify them, then move them in.
+
+Nothing lands in the output directory unless every file was generated (and, by default,
+verified): a failed or interrupted export leaves the directory as it was.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from csched.artifact import PolicyArtifact
+from csched.errors import ConfigError
+
+from .cbuild import CPolicy, build_shared
+from .cgen import check_prefix
+from .cheader import DEFAULT_PREFIX, write_c_header
+from .cortexm import missing_tools
+from .onnx_export import export_onnx
+from .verify import N_STATES, VerifySummary, verify
+
+FORMATS = ("c", "onnx", "all")
+
+
+@dataclass
+class ExportResult:
+    """Files written (empty when verification failed) and the verification summary, if run."""
+
+    files: list[Path] = field(default_factory=list)
+    summary: VerifySummary | None = None
+
+    @property
+    def passed(self) -> bool:
+        return self.summary is None or self.summary.passed
+
+
+def _writable_dir(out_dir: Path) -> None:
+    """Create `out_dir` if needed and prove it takes a file; ConfigError otherwise."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as exc:
+        raise ConfigError(
+            f"cannot write to output directory {out_dir}: {exc.strerror or exc}; "
+            "pass a writable -o DIR"
+        ) from None
+
+
+def export_policy(
+    artifact: PolicyArtifact,
+    out_dir: str | Path,
+    to: str = "all",
+    prefix: str = DEFAULT_PREFIX,
+    int8: bool = False,
+    run_verify: bool = True,
+    n_states: int = N_STATES,
+    target: bool = True,
+) -> ExportResult:
+    """Export `artifact` as `to` ("c", "onnx" or "all") into `out_dir`; verify unless told not to.
+
+    Files: `<prefix>.h` (int8 weights with `int8`), `<prefix>.onnx` (input obs) and
+    `<prefix>_state.onnx` (input state). `target` adds the Cortex-M4F run when its tools exist.
+    """
+    if to not in FORMATS:
+        raise ConfigError(f"--to must be one of {', '.join(FORMATS)}, got {to!r}")
+    if int8 and to == "onnx":
+        raise ConfigError("--int8 quantises the C header; use --to c or --to all")
+    p = check_prefix(prefix)
+    out = Path(out_dir)
+    _writable_dir(out)
+    want_c, want_onnx = to in ("c", "all"), to in ("onnx", "all")
+    stages = 1 + want_onnx + (3 if run_verify else 0)
+    bar = tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
+    with tempfile.TemporaryDirectory(prefix=".csched-export-", dir=out) as tmp:
+        stage = Path(tmp)
+        shipped: list[Path] = []
+        bar.set_description("C header")
+        float_header = write_c_header(artifact, stage / "float", p)
+        header = write_c_header(artifact, stage, p, int8=int8) if int8 else None
+        if want_c:
+            shipped.append(header or float_header)
+        bar.update()
+        onnx_paths = []
+        if want_onnx:
+            bar.set_description("ONNX")
+            onnx_paths = [
+                export_onnx(artifact, stage / f"{p}.onnx"),
+                export_onnx(artifact, stage / f"{p}_state.onnx", raw_state=True),
+            ]
+            shipped += onnx_paths
+            bar.update()
+        summary = None
+        if run_verify:
+            bar.set_description("compile C")
+            c_float = CPolicy(build_shared(float_header, p), p)
+            c_int8 = CPolicy(build_shared(header, p), p) if header else None
+            bar.update()
+            bar.set_description("parity + Cortex-M4F" if target else "parity")
+            tools = missing_tools()
+            run_target = target and want_c and not tools
+            summary = verify(
+                artifact,
+                c_float,
+                onnx_paths,
+                n_states,
+                int8_c_policy=c_int8,
+                target_header=(header or float_header) if run_target else None,
+                target_prefix=p,
+            )
+            if target and want_c and tools:
+                summary.notes.append(
+                    f"Cortex-M4F run skipped: needs {', '.join(tools)} "
+                    "(apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
+                )
+            bar.update(2)
+        bar.close()
+        if summary is not None and not summary.passed:
+            return ExportResult([], summary)
+        files = []
+        for path in shipped:
+            final = out / path.name
+            os.replace(path, final)
+            files.append(final)
+    return ExportResult(files, summary)
