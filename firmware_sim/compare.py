@@ -1,0 +1,149 @@
+"""SIL against the pure simulation: per-episode agreement and what frame quantisation costs.
+
+The SIL plant integrates exactly as `c.rollout`, so an episode can differ from the pure
+simulation only where the applied index differs. At the first such step the cause is named:
+"fault" (the firmware held or fell back), "quantisation" (the policy picks differently on the
+frame-quantised state: a near-tie the 13-bit signals flip), "near_tie" (the backend's rounding at
+a logit gap below 1e-4) or "unexplained" (a bug: it should never happen).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+import csched as c
+from csched.artifact import PolicyArtifact
+from csched.frames import QuantisedScheduler, quantise
+from csched.metrics import penalised_costs, raw_costs
+
+from .plant_node import EpisodeRecord
+
+NEAR_TIE = 1e-4
+COST_TOLERANCE = 0.01
+
+
+def logits(artifact: PolicyArtifact, states: np.ndarray) -> np.ndarray:
+    """Policy outputs (N, 3) for raw states (N, 4)."""
+    with torch.inference_mode():
+        obs = torch.from_numpy(c.observe(np.atleast_2d(states), artifact.plant))
+        return artifact.policy(obs).numpy()
+
+
+def _gap(row: np.ndarray) -> float:
+    top = np.sort(row)[::-1]
+    return float(top[0] - top[1])
+
+
+@dataclass
+class EpisodeComparison:
+    """One SIL episode next to its pure-simulation twin."""
+
+    agreement: str  # exact | quantisation | fault | near_tie | unexplained
+    first_mismatch: int | None
+    outcome_equal: bool
+    cost: float
+    sim_cost: float
+    sim_failed: bool
+    logit_gap: float | None
+
+    @property
+    def cost_rel_diff(self) -> float:
+        return abs(self.cost - self.sim_cost) / max(abs(self.sim_cost), 1e-12)
+
+
+def compare_episode(
+    rec: EpisodeRecord, sim: c.Trajectory, row: int, artifact: PolicyArtifact, steps: int
+) -> EpisodeComparison:
+    """Compare `rec` with row `row` of the pure simulation `sim` and name the first divergence."""
+    sim_idx = sim.indices[row, : sim.length[row]].astype(int)
+    sil_idx = np.asarray(rec.indices, dtype=int)
+    n = min(len(sim_idx), len(sil_idx))
+    diff = np.flatnonzero(sim_idx[:n] != sil_idx[:n])
+    first = int(diff[0]) if diff.size else (None if len(sim_idx) == len(sil_idx) else n)
+    agreement, gap = "exact", None
+    if first is not None and first < len(sil_idx):
+        s = np.asarray(rec.states[first])
+        true_l, q_l = logits(artifact, np.stack((s, quantise(s[None])[0])))
+        gap = _gap(true_l)
+        if rec.sources[first] != "a":
+            agreement = "fault"
+        elif int(np.argmax(q_l)) != int(np.argmax(true_l)):
+            agreement = "quantisation"
+        elif _gap(q_l) < NEAR_TIE:
+            agreement = "near_tie"
+        else:
+            agreement = "unexplained"
+    elif first is not None:  # same indices, different lengths: cannot happen with one plant
+        agreement = "unexplained"
+    return EpisodeComparison(
+        agreement,
+        first,
+        rec.failed == bool(sim.failed[row]),
+        rec.cost(steps),
+        float(raw_costs(sim)[row]),
+        bool(sim.failed[row]),
+        gap,
+    )
+
+
+def agreement_summary(
+    comparisons: list[EpisodeComparison], sil_failed: np.ndarray
+) -> dict[str, Any]:
+    """Totals over the episodes run: outcome/cost agreement and the divergence causes."""
+    if not comparisons:
+        return {"episodes": 0}
+    kinds = [cmp.agreement for cmp in comparisons]
+    raw = np.array([cmp.cost for cmp in comparisons])
+    sim_raw = np.array([cmp.sim_cost for cmp in comparisons])
+    sim_failed = np.array([cmp.sim_failed for cmp in comparisons])
+    mean_sil = float(penalised_costs(raw, sil_failed).mean())
+    mean_sim = float(penalised_costs(sim_raw, sim_failed).mean())
+    same = [cmp for cmp in comparisons if cmp.outcome_equal]
+    return {
+        "episodes": len(comparisons),
+        "outcomes_equal": len(same),
+        "exact": kinds.count("exact"),
+        "quantisation_flips": kinds.count("quantisation"),
+        "fault_divergences": kinds.count("fault"),
+        "near_ties": kinds.count("near_tie"),
+        "unexplained": kinds.count("unexplained"),
+        "costs_within_1pct": sum(cmp.cost_rel_diff <= COST_TOLERANCE for cmp in same),
+        "max_cost_rel_diff": max(cmp.cost_rel_diff for cmp in comparisons),
+        "mean_cost": mean_sil,
+        "mean_cost_sim": mean_sim,
+        "mean_cost_rel_diff": abs(mean_sil - mean_sim) / max(abs(mean_sim), 1e-12),
+    }
+
+
+def quantisation_cost(
+    artifact: PolicyArtifact, ics: np.ndarray, steps: int | None = None
+) -> dict[str, Any]:
+    """Closed-loop cost of the STATE frame quantisation, without a bus: the pure simulation with
+    and without quantised scheduler inputs on the same ICs, plus how often a visited state's
+    decision flips."""
+    sched = artifact.scheduler()
+    plain = c.rollout(ics, sched, steps, artifact.plant, artifact.gains)
+    quant = c.rollout(ics, QuantisedScheduler(sched), steps, artifact.plant, artifact.gains)
+    visited = plain.states[:, :-1][plain.active_mask()]
+    flips = int((sched(visited) != sched(quantise(visited))).sum())
+    out: dict[str, Any] = {"episodes": len(ics), "decisions": int(visited.shape[0])}
+    out["decision_flips"] = flips
+    out["episodes_changed"] = int(
+        (np.any(plain.indices != quant.indices, axis=1) | (plain.length != quant.length)).sum()
+    )
+    for name, traj in (("float", plain), ("frames", quant)):
+        s = c.summarize(traj)
+        out[name] = {
+            "failures": s.failures,
+            "mean_cost": s.mean_cost,
+            "mean_cost_nonfail": s.mean_cost_nonfail,
+            "switches_per_episode": s.switches_per_episode,
+        }
+    out["mean_cost_rel_diff"] = (out["frames"]["mean_cost"] - out["float"]["mean_cost"]) / max(
+        abs(out["float"]["mean_cost"]), 1e-12
+    )
+    return out

@@ -1,0 +1,92 @@
+"""The scheduler node of the SIL loop: answers each STATE frame with an INDEX frame from a backend.
+
+The node is triggered by STATE arrival (as a CAN receive interrupt would be on a target), not by
+a free-running 100 Hz loop, which would add up to a period of phase lag to every answer; the
+plant firmware owns the 10 ms schedule (the runtime's FixedStepLoop in realtime mode). Bad STATE
+frames (CRC, length, out-of-range values) and backend errors are counted and left unanswered, so
+the firmware's deadline logic takes over. The node never raises out of its receive loop.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from dataclasses import dataclass, field
+
+import can
+
+from csched.frames import INDEX_ID, STATE_ID, FrameError, decode_state, encode_index
+
+from .backends import Backend
+from .bus import frame
+from .clock import Clock, MonotonicClock
+from .stats import percentiles_us
+
+
+@dataclass
+class NodeStats:
+    """What the scheduler node saw: STATE frames received, answered, rejected by kind."""
+
+    received: int = 0
+    answered: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    backend_errors: int = 0
+    send_errors: int = 0
+    compute_ns: list[int] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready counters plus compute-time percentiles (µs, receipt to INDEX sent)."""
+        return {
+            "received": self.received,
+            "answered": self.answered,
+            "rejected": dict(self.rejected),
+            "backend_errors": self.backend_errors,
+            "send_errors": self.send_errors,
+            "compute_us": percentiles_us(self.compute_ns),
+        }
+
+
+class SchedulerNode:
+    """Decode STATE, `backend.select(state)`, send INDEX with the same counter."""
+
+    def __init__(self, bus: can.BusABC, backend: Backend, clock: Clock | None = None) -> None:
+        self.bus = bus
+        self.backend = backend
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.stats = NodeStats()
+
+    def handle(self, msg: can.Message) -> None:
+        """Answer one received frame (frames other than STATE are ignored)."""
+        if msg.arbitration_id != STATE_ID or msg.is_extended_id:
+            return
+        t0 = self.clock.now_ns()
+        self.stats.received += 1
+        try:
+            counter, state = decode_state(bytes(msg.data))
+        except FrameError as exc:
+            self.stats.rejected[exc.kind] += 1
+            return
+        try:
+            index = int(self.backend.select(state))
+            payload = encode_index(counter, index, (self.clock.now_ns() - t0) // 1000)
+        except Exception:  # a failing backend must not kill the node: the firmware falls back
+            self.stats.backend_errors += 1
+            return
+        try:
+            self.bus.send(frame(INDEX_ID, payload))
+        except can.CanError:
+            self.stats.send_errors += 1
+            return
+        self.stats.compute_ns.append(self.clock.now_ns() - t0)
+        self.stats.answered += 1
+
+    def serve(self, stop: threading.Event, poll_s: float = 0.05) -> NodeStats:
+        """Receive and answer until `stop` is set (checked every `poll_s`); returns the stats."""
+        while not stop.is_set():
+            try:
+                msg = self.bus.recv(timeout=poll_s)
+            except can.CanError:
+                continue
+            if msg is not None:
+                self.handle(msg)
+        return self.stats
