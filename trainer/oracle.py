@@ -73,12 +73,17 @@ class OracleScheduler:
         self.replan, self.horizon = replan, horizon
         self.plant, self.gains, self.cost = plant, gains, cost
         self.show_progress = progress
+        self.bases = tuple(bases)
         self.candidates = [Candidate(-1, 0, b) for b in bases] + [
             Candidate(i, m * replan, b)
             for i in range(len(c.CONTROLLERS))
             for m in range(1, holds + 1)
             for b in bases
+            if b != c.CONTROLLERS[i].lower()  # holding LQR then LQR is just "LQR from now"
         ]
+        self._hold_idx = np.array([k.index for k in self.candidates])
+        self._hold_len = np.array([k.hold for k in self.candidates])
+        self._base = np.array([self.bases.index(k.base) for k in self.candidates])
         self.reset()
 
     def reset(self, progress: bool | None = None) -> None:
@@ -95,7 +100,7 @@ class OracleScheduler:
             self._chosen = self.plan(states, self.plant.episode_steps - self._k)
             self._planned_at = self._k
             self._tick()
-        offset = np.full(len(states), self._k - self._planned_at)
+        offset = self._k - self._planned_at
         self._k += 1
         return self._act(states, self._chosen, offset)
 
@@ -110,15 +115,16 @@ class OracleScheduler:
         if self._bar.n >= self._bar.total:
             self._bar.close()
 
-    def _act(self, states: np.ndarray, cand: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Index of candidate `cand[j]` at `t[j]` steps into its plan, for each state j."""
-        hold_idx = np.array([k.index for k in self.candidates])[cand]
-        hold_len = np.array([k.hold for k in self.candidates])[cand]
-        bases = np.array([k.base for k in self.candidates])[cand]
-        idx = np.where(t < hold_len, hold_idx, 0)
-        for name in np.unique(bases[t >= hold_len]):
-            rows = (t >= hold_len) & (bases == name)
-            idx[rows] = _base_index(str(name), states[rows], self.plant)
+    def _act(self, states: np.ndarray, cand: np.ndarray, t: int) -> np.ndarray:
+        """Index that candidate `cand[j]` picks in state j, `t` steps into its plan."""
+        idx = self._hold_idx[cand]
+        following = t >= self._hold_len[cand]
+        if following.any():
+            base = self._base[cand]
+            for code, name in enumerate(self.bases):
+                rows = following & (base == code)
+                if rows.any():
+                    idx[rows] = _base_index(name, states[rows], self.plant)
         return idx
 
     def plan(self, states: np.ndarray, remaining: int) -> np.ndarray:
@@ -142,7 +148,7 @@ class OracleScheduler:
         rows = np.arange(len(s))
         acc = np.zeros(len(s))
         for t in range(steps):
-            idx = self._act(s, cand, np.full(len(s), t))
+            idx = self._act(s, cand, t)
             u = c.controller_force(s, idx, self.gains, self.plant)
             acc += ((s**2) @ p_diag + self.cost.r * u**2) * self.cost.T
             s = c.step(s, u, self.plant)
