@@ -1,0 +1,63 @@
+"""A fixed validation set (benchmark-box ICs from their own seed, never the benchmark itself) that
+every trainer uses to pick the best-so-far policy it saves."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+import csched as c
+from csched.initial import BENCHMARK_HIGH, BENCHMARK_LOW
+
+VALIDATION_SEED = 777
+"""Seed of the validation ICs (uniform in the benchmark box, but not the benchmark set itself)."""
+
+
+def validation_ics(n: int = 100, seed: int = VALIDATION_SEED) -> np.ndarray:
+    """n ICs uniform in the SPEC §8 box from the validation seed."""
+    return np.random.default_rng(seed).uniform(BENCHMARK_LOW, BENCHMARK_HIGH, (n, 4))
+
+
+def validate(
+    policy: torch.nn.Module,
+    action_kind: str,
+    ics: np.ndarray,
+    plant: c.PlantParams = c.DEFAULT_PLANT,
+    gains: c.ControllerGains = c.DEFAULT_GAINS,
+) -> dict[str, float]:
+    """Failure rate, benchmark cost J and shaped return of one policy on `ics`."""
+    sched = c.PolicyScheduler(policy, action_kind, plant)
+    weights = c.FORCE_WEIGHTS if action_kind == "force" else c.SCHEDULER_WEIGHTS
+    traj = c.rollout(ics, sched, plant=plant, gains=gains, weights=weights)
+    s = c.summarize(traj)
+    return {
+        "val_fail_rate": float(s.fail_rate),
+        "val_cost": float(s.mean_cost),
+        "val_return": float(traj.returns.mean()),
+    }
+
+
+@dataclass
+class BestKeeper:
+    """Keeps the candidate with the lowest (failure rate, cost) seen so far."""
+
+    best: dict[str, Any] | None = None
+    candidates: int = field(default=0)
+
+    def offer(self, payload: Any, scores: dict[str, float], **meta: Any) -> bool:
+        """Record `payload` if it beats the best so far; returns whether it did."""
+        self.candidates += 1
+        key = (scores["val_fail_rate"], scores["val_cost"])
+        if self.best is not None and key >= self.best["key"]:
+            return False
+        self.best = {"key": key, "payload": payload, **scores, **meta}
+        return True
+
+    def summary(self) -> dict[str, Any]:
+        """The best's scores and metadata (no payload) for the artifact's trainer info."""
+        if self.best is None:
+            return {}
+        return {k: v for k, v in self.best.items() if k not in ("key", "payload")}
