@@ -225,6 +225,8 @@ class PlantNode:
         return answer
 
     def _await_answer(self, rec: EpisodeRecord, t_send: int, deadline_ns: int) -> IndexFrame | None:
+        if self.faults.silent:  # nothing crosses a silent bus: the deadline passes unanswered
+            return None
         while True:
             if self.faults.answer_faulted and not self.faults.ready:
                 return None

@@ -87,6 +87,6 @@ class SchedulerNode:
                 msg = self.bus.recv(timeout=poll_s)
             except can.CanError:
                 continue
-            if msg is not None:
+            if msg is not None and not stop.is_set():  # a stopped node answers nothing more
                 self.handle(msg)
         return self.stats

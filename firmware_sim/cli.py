@@ -1,0 +1,205 @@
+"""`csched-sil POLICY`: software-in-the-loop over CAN — the plant node and the scheduler node as
+separate programs that talk only over the bus, compared with the pure simulation."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+import csched as c
+from csched.cli import run_cli
+from csched.errors import ConfigError
+from csched.iofiles import atomic_write_text
+from csched.runtime import as_artifact, backend_names, resolve_fallback
+from csched.runtime.bus import INTERFACES, default_config, make_config, options_without_vcan
+
+from .compare import quantisation_cost
+from .faults import parse_faults
+from .harness import SilOptions, SilReport, run_sil
+from .plant_node import MODES, FirmwareConfig
+
+PROG = "csched-sil"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Run a scheduler policy in software-in-the-loop over CAN: a plant node "
+        "(1 kHz plant, 100 Hz firmware) and a scheduler node exchange STATE/INDEX frames; the "
+        "report compares every episode with the pure simulation and counts every frame.",
+    )
+    p.add_argument("policy", type=Path, help="policy file (.pt) written by csched-train")
+    p.add_argument("--backend", choices=backend_names(), default="torch", help="default: torch")
+    p.add_argument(
+        "--interface",
+        choices=("auto", *INTERFACES),
+        default="auto",
+        help="auto (default): socketcan on vcan0 where it exists, else udp_multicast in a "
+        "private namespace as root, else virtual (both nodes in this process)",
+    )
+    p.add_argument("--channel", help="bus channel (default: vcan0 / 239.74.163.2 / csched)")
+    p.add_argument(
+        "--netns",
+        action="store_true",
+        help="run both nodes in a loopback-only network namespace made for the run (root); "
+        "implied by udp_multicast",
+    )
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--ics", type=Path, help="initial conditions CSV (x,dx,theta,dtheta)")
+    src.add_argument("--n", type=int, default=50, help="the first N benchmark ICs (default 50)")
+    p.add_argument("--steps", type=int, help="control periods per episode (default: 500 = 5 s)")
+    p.add_argument("--mode", choices=MODES, default="lockstep", help="default: lockstep")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        help="fault SPEC, e.g. drop:p=0.1 (repeatable; "
+        "see docs/sil.md: drop, delay, crc, repeat, nan, range, silence, kill)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault decisions")
+    p.add_argument("--deadline-ms", type=float, default=5.0, help="realtime INDEX deadline")
+    p.add_argument(
+        "--reply-timeout", type=float, default=0.5, help="lockstep wait for an answer (s)"
+    )
+    p.add_argument(
+        "--fallback-after", type=int, default=5, help="N missed periods latch the safe controller"
+    )
+    p.add_argument("--safe-controller", default="VF", help="SM|VF|LQR (default VF)")
+    p.add_argument("--work-dir", type=Path, help="where the C/ONNX backends build (default: temp)")
+    p.add_argument(
+        "--quantisation",
+        action="store_true",
+        help="only measure what frame quantisation costs in closed loop (pure simulation, no bus)",
+    )
+    p.add_argument("--json", type=Path, help="write the report here (rewritten per episode)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    return p
+
+
+def _bus(args: argparse.Namespace) -> tuple[Any, bool]:
+    if args.interface == "auto":
+        bus = default_config()
+        if bus.interface == "virtual":
+            print(f"{PROG}: note: {options_without_vcan()}", file=sys.stderr)
+        bus = make_config(bus.interface, args.channel or bus.channel)
+    else:
+        bus = make_config(args.interface, args.channel)
+    netns = args.netns or bus.interface == "udp_multicast"
+    if netns and bus.interface != "udp_multicast":
+        raise ConfigError("--netns goes with --interface udp_multicast (or auto)")
+    return bus, netns
+
+
+def _ics(args: argparse.Namespace) -> Any:
+    if args.ics is not None:
+        return c.load_ics(args.ics)
+    if not 1 <= args.n <= c.BENCHMARK_N:
+        raise ConfigError(f"--n must be 1..{c.BENCHMARK_N}, got {args.n}")
+    return c.benchmark_ics()[: args.n]
+
+
+def _fmt(v: float | None, spec: str = ".1f") -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def summary_table(report: SilReport) -> str:
+    """Per-episode rows and the totals, as plain text."""
+    d = report.to_dict()
+    lines = [
+        f"{'ep':>3} {'fail':>4} {'sim':>4} {'cost':>9} {'sim cost':>9} {'agreement':<12} "
+        f"{'sent':>5} {'lost':>4} {'late':>4} {'rej':>4} {'miss':>4} {'fb':>3} {'rtt p99 µs':>10}"
+    ]
+    for e in d["per_episode"]:
+        f = e["frames"]
+        lines.append(
+            f"{e['episode']:>3} {'yes' if e['failed'] else 'no':>4} "
+            f"{'yes' if e['sim_failed'] else 'no':>4} {e['cost']:>9.2f} {e['sim_cost']:>9.2f} "
+            f"{e['agreement']:<12} {f['sent']:>5} {f['lost']:>4} {f['late']:>4} "
+            f"{f['rejected']:>4} {e['misses']:>4} {'yes' if e['fallback'] else '-':>3} "
+            f"{_fmt(e['rtt_us']['p99']):>10}"
+        )
+    a, fr, rtt = d["agreement_with_sim"], d["frames"], d["rtt_us"]
+    lines += [
+        "",
+        f"SIL {d['interface']}{' (netns)' if d['netns'] else ''}  mode {d['mode']}  backend "
+        f"{d['backend']}  faults {d['faults'] or 'none'}",
+        f"episodes {d['episodes']}  failures {d['failures']}  fallbacks {d['fallbacks']}  "
+        f"deadline misses {d['deadline_misses']}  loop misses {d['loop_misses']}",
+    ]
+    if a.get("episodes"):
+        lines.append(
+            f"agreement with c.rollout: outcomes {a['outcomes_equal']}/{a['episodes']}, exact "
+            f"{a['exact']}, quantisation flips {a['quantisation_flips']}, fault divergences "
+            f"{a['fault_divergences']}, unexplained {a['unexplained']}; mean J {a['mean_cost']:.2f}"
+            f" vs {a['mean_cost_sim']:.2f} ({a['mean_cost_rel_diff']:.2%})"
+        )
+    lines.append(
+        f"frames sent {fr['sent']}  received {fr['received']}  lost {fr['lost']}  late "
+        f"{fr['late']}  rejected {fr['rejected']}  RTT p50 {_fmt(rtt['p50'])} µs  p99 "
+        f"{_fmt(rtt['p99'])} µs"
+    )
+    if d["error"]:
+        lines.append(f"run ended early: {d['error']}")
+    return "\n".join(lines)
+
+
+def _quantisation(args: argparse.Namespace) -> int:
+    art = as_artifact(args.policy)
+    out = quantisation_cost(art, _ics(args), args.steps)
+    text = json.dumps(out, indent=1)
+    if args.json:
+        atomic_write_text(args.json, text + "\n")
+    print(text)
+    return 0
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    if args.quantisation:
+        return _quantisation(args)
+    parse_faults(";".join(args.fault))  # a bad spec fails before anything starts
+    safe = resolve_fallback(args.safe_controller)
+    if safe is None:
+        raise ConfigError("--safe-controller must be SM, VF or LQR (the firmware needs one)")
+    bus, netns = _bus(args)
+    ics = _ics(args)
+    firmware = FirmwareConfig(
+        mode=args.mode,
+        deadline_s=args.deadline_ms / 1e3,
+        reply_timeout_s=args.reply_timeout,
+        fallback_after=args.fallback_after,
+        safe_index=safe,
+        steps=args.steps or c.DEFAULT_PLANT.episode_steps,
+    )
+    options = SilOptions(
+        bus=bus,
+        netns=netns,
+        backend=args.backend,
+        backend_options={"work_dir": str(args.work_dir)}
+        if args.work_dir and args.backend != "torch"
+        else {},
+        firmware=firmware,
+        faults=";".join(args.fault),
+        seed=args.seed,
+        json_out=args.json,
+    )
+    with tqdm(
+        total=len(ics), desc="SIL episodes", file=sys.stderr, disable=args.no_progress
+    ) as bar:
+        report = run_sil(args.policy, ics, options, on_episode=lambda *_: bar.update())
+    print(summary_table(report))
+    if report.error:
+        print(f"{PROG}: error: {report.error} (finished episodes kept)", file=sys.stderr)
+        return 2
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_cli(PROG, _main, argv)

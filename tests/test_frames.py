@@ -1,0 +1,161 @@
+"""CAN frames: the DBC contract, CRC-8 SAE-J1850, strict encode/decode, quantisation."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import csched as c
+from csched import frames as f
+from csched.errors import InputError
+
+LOW = np.array([-2.5, -2.75, -2.0, -10.0])
+
+
+def test_crc8_sae_j1850_check_value_and_known_vectors():
+    assert f.crc8_sae_j1850(b"123456789") == 0x4B  # the catalogued check value
+    assert f.crc8_sae_j1850(b"") == 0x00
+    assert f.crc8_sae_j1850(b"\x00\x00\x00\x00") == 0x59  # AUTOSAR Crc_CalculateCRC8 example
+
+
+def test_crc_catches_every_single_bit_flip_of_a_state_frame():
+    data = f.encode_state(7, np.array([0.3, -1.0, 0.2, 4.0]))
+    for bit in range(8, 64):
+        bad = bytearray(data)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        with pytest.raises(f.FrameError) as err:
+            f.decode_state(bytes(bad))
+        assert err.value.kind == "crc"
+
+
+def test_dbc_is_classic_can_with_the_documented_layout():
+    db = f.database()
+    assert {m.name: (m.frame_id, m.length) for m in db.messages} == {
+        "STATE": (0x100, 8),
+        "INDEX": (0x101, 4),
+        "STATUS": (0x102, 8),
+    }
+    assert all(not m.is_extended_frame and m.length <= 8 for m in db.messages)
+    specs = {s.name: (s.scale, s.minimum, s.maximum, s.bits) for s in f.state_signals()}
+    assert specs == {
+        "X": (0.001, -2.5, 2.5, 13),
+        "DX": (0.001, -2.75, 2.75, 13),
+        "Theta": (0.0005, -2.0, 2.0, 13),
+        "DTheta": (0.0025, -10.0, 10.0, 13),
+    }
+    plant = c.PlantParams()  # the ranges hold every state an episode can send
+    assert specs["DX"][2] >= plant.v_max and specs["DTheta"][2] >= plant.dtheta_max
+    assert specs["Theta"][2] > plant.theta_fail and specs["X"][2] > plant.x_max
+    index = f.message(f.INDEX_ID).get_signal_by_name("Index")
+    assert index.choices == dict(enumerate(c.CONTROLLERS))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.floats(0.0, 1.0), min_size=4, max_size=4),
+    st.integers(0, 15),
+)
+def test_state_round_trip_is_quantise_and_within_half_a_step(u, counter):
+    state = LOW + np.asarray(u) * (-2 * LOW)
+    got_counter, got = f.decode_state(f.encode_state(counter, state))
+    assert got_counter == counter
+    assert np.array_equal(got, f.quantise(state[None])[0])
+    scales = np.array([s.scale for s in f.state_signals()])
+    assert np.all(np.abs(got - state) <= scales / 2 + 1e-12)
+
+
+@pytest.mark.parametrize(
+    "state",
+    [[2.6, 0, 0, 0], [0, -2.8, 0, 0], [0, 0, 2.1, 0], [0, 0, 0, 10.5], [np.nan, 0, 0, 0]],
+)
+def test_encode_state_is_strict(state):
+    with pytest.raises(InputError):
+        f.encode_state(0, np.array(state))
+
+
+def test_index_frames_round_trip_and_refuse_unknown_indices():
+    for i in range(3):
+        assert f.decode_index(f.encode_index(9, i, 70000)) == f.IndexFrame(9, i, 65535)
+    with pytest.raises(InputError):
+        f.encode_index(0, 3)
+    for raw in range(3, 16):
+        payload = f.seal(f.INDEX_ID, bytes([0, 0x05 | raw << 4, 0, 0]))
+        with pytest.raises(f.FrameError) as err:
+            f.decode_index(payload)
+        assert err.value.kind == "unknown_index"
+
+
+@pytest.mark.parametrize(
+    ("data", "kind"),
+    [
+        (f.encode_index(1, 1)[:3], "malformed"),
+        (f.encode_index(1, 1) + b"\x00", "malformed"),
+        (b"\x00" + f.encode_index(1, 1)[1:], "crc"),
+        (f.encode_state(1, np.zeros(4)), "malformed"),  # a STATE is not an INDEX
+    ],
+)
+def test_decode_index_names_the_defect(data, kind):
+    with pytest.raises(f.FrameError) as err:
+        f.decode_index(data)
+    assert err.value.kind == kind
+
+
+def test_frame_id_is_part_of_the_crc():
+    status = f.encode_status(f.Status(1, False, False, False, 2, 0, 0, 0))
+    assert f.frame_crc(f.STATUS_ID, status) != f.frame_crc(f.STATE_ID, status)
+    with pytest.raises(f.FrameError) as err:
+        f.decode_state(status)
+    assert err.value.kind == "crc"
+
+
+def test_out_of_range_raw_state_is_rejected_as_range():
+    payload = f.encode_state_raw(3, (4095, 0, 0, 0))
+    with pytest.raises(f.FrameError) as err:
+        f.decode_state(payload)
+    assert err.value.kind == "range"
+
+
+def test_status_round_trip_saturates_counters():
+    s = f.Status(15, True, True, False, 1, 300, 70000, 12)
+    got = f.decode_status(f.encode_status(s))
+    assert got == f.Status(15, True, True, False, 1, 255, 65535, 12)
+
+
+def test_counter_rolls_over_at_sixteen():
+    assert [f.next_counter(i) for i in (0, 14, 15)] == [1, 15, 0]
+
+
+def test_quantised_scheduler_sees_what_the_frames_carry():
+    seen = []
+
+    class Spy:
+        name, action_kind = "spy", "index"
+
+        def __call__(self, states):
+            seen.append(states.copy())
+            return np.zeros(len(states), dtype=np.int64)
+
+    states = c.benchmark_ics(5)
+    q = f.QuantisedScheduler(Spy())
+    q(states)
+    assert q.name == "spy+frames" and np.array_equal(seen[0], f.quantise(states))
+    assert not np.array_equal(seen[0], states)
+
+
+def test_core_does_not_import_python_can():
+    """Core speaks bytes; python-can stays in csched.runtime.bus (cantools may load it itself)."""
+    for path in Path(c.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            assert not any(n == "can" or n.startswith("can.") for n in names), path
