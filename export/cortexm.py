@@ -204,9 +204,14 @@ def _run(cmd: list[str], cwd: Path, what: str, timeout: float = 120) -> str:
     return proc.stdout
 
 
-def target_size(header: Path, prefix: str, work: Path) -> TargetSize:
-    """Compile the policy alone for the M4F and read sections and the stack frame."""
+def target_size(header: str | Path, prefix: str = DEFAULT_PREFIX) -> TargetSize:
+    """Compile the policy alone for the M4F and read its sections and stack frames."""
     p = check_prefix(prefix)
+    with tempfile.TemporaryDirectory(prefix="csched-m4-size-") as tmp:
+        return _size_in(Path(header), p, Path(tmp))
+
+
+def _size_in(header: Path, p: str, work: Path) -> TargetSize:
     (work / "size_unit.c").write_text(_SIZE_UNIT.format(p=p))
     shutil.copy(header, work / f"{p}.h")
     _run(
@@ -302,7 +307,7 @@ def run_on_target(
             f"{QEMU} -M {MACHINE}",
             timeout,
         )
-        size = target_size(header, p, work)
+        size = target_size(header, p)
         elf_bytes = (work / "prog.elf").stat().st_size
     return _parse(out, len(s32), size, elf_bytes)
 

@@ -20,7 +20,7 @@ from csched.errors import ConfigError
 from .cbuild import CPolicy, build_shared
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX, write_c_header
-from .cortexm import missing_tools
+from .cortexm import missing_tools, target_size
 from .onnx_export import export_onnx
 from .verify import N_STATES, VerifySummary, verify
 
@@ -113,6 +113,11 @@ def export_policy(
                 target_header=(header or float_header) if run_target else None,
                 target_prefix=p,
             )
+            if run_target and summary.int8 is not None:
+                summary.int8.flash_bytes = {
+                    "float": target_size(float_header, p).flash,
+                    "int8": target_size(header, p).flash,
+                }
             if target and want_c and tools:
                 summary.notes.append(
                     f"Cortex-M4F run skipped: needs {', '.join(tools)} "

@@ -1,0 +1,340 @@
+"""The generated C header: golden text, firmware quality bar, strict compilers, and parity with
+Python (network, controller laws, force policies, int8) on the host and on a Cortex-M4F."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import csched as c
+from csched.errors import InputError
+from csched.export import (
+    CPolicy,
+    NumpyScheduler,
+    build_shared,
+    generate_c_header,
+    quantise,
+    write_c_header,
+)
+from csched.export.cortexm import missing_tools
+from csched.export.verify import (
+    LOGIT_TOL,
+    TIE_GAP,
+    int8_report,
+    verification_states,
+    verify,
+)
+from csched.export.weights import source_sha256
+
+GOLDEN = Path(__file__).parent / "golden" / "csched_policy.h"
+DATE = re.compile(r"on \d{4}-\d\d-\d\dT[\d:]+\+00:00\.")
+STRICT = [
+    "-Wall",
+    "-Wextra",
+    "-Wpedantic",
+    "-Wconversion",
+    "-Wdouble-promotion",
+    "-Wshadow",
+    "-Werror",
+]
+TOOLS_HINT = "apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
+
+
+def _artifact(seed: int, kind: str = "index", **arch) -> c.PolicyArtifact:
+    torch.manual_seed(seed)
+    n_out = 1 if kind == "force" else 3
+    return c.PolicyArtifact(c.SchedulerPolicy(n_out=n_out, **arch), kind)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """Index, force and int8 artifacts with their headers and compiled libraries (built once)."""
+    out = tmp_path_factory.mktemp("export_c")
+    arts = {
+        "index": _artifact(0),
+        "force": _artifact(1, "force", activation="tanh"),
+    }
+    arts["int8"] = arts["index"]
+    headers = {
+        "index": write_c_header(arts["index"], out, "pol"),
+        "force": write_c_header(arts["force"], out, "fpol"),
+        "int8": write_c_header(arts["int8"], out, "qpol", int8=True),
+    }
+    prefixes = {"index": "pol", "force": "fpol", "int8": "qpol"}
+    libs = {k: CPolicy(build_shared(h, prefixes[k]), prefixes[k]) for k, h in headers.items()}
+    return arts, headers, libs, prefixes
+
+
+@pytest.fixture(scope="module")
+def states():
+    return verification_states(10_000)
+
+
+def _torch(art, states):
+    with torch.no_grad():
+        return art.policy(torch.from_numpy(c.observe(states))).numpy()
+
+
+def _not_tie(logits):
+    top = np.sort(logits, axis=1)
+    return (top[:, -1] - top[:, -2]) >= TIE_GAP
+
+
+# -- the text ---------------------------------------------------------------------------------
+
+
+def test_golden_header_unchanged_but_for_the_date():
+    art = _artifact(0, hidden=(8,))
+    text = DATE.sub("on <DATE>.", generate_c_header(art))
+    if os.environ.get("CSCHED_UPDATE_GOLDEN") == "1":
+        GOLDEN.write_text(text)
+    assert text == GOLDEN.read_text(), "regenerate with CSCHED_UPDATE_GOLDEN=1 if intended"
+
+
+@pytest.mark.parametrize("kind", ["index", "force", "int8"])
+def test_header_meets_the_firmware_bar(built, kind):
+    arts, headers, _, prefixes = built
+    text = headers[kind].read_text()
+    p = prefixes[kind]
+    assert re.findall(r"^#include (.*)$", text, re.M) == ["<math.h>", "<stdint.h>"]
+    code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    for banned in ("malloc", "calloc", "realloc", "free(", "printf", "double"):
+        assert banned not in code
+    assert text.count(f"#ifndef {p.upper()}_H") == 1 and f"#endif /* {p.upper()}_H */" in text
+    assert 'extern "C" {' in text
+    assert f'#define {p.upper()}_SOURCE_SHA256 "{source_sha256(arts[kind])}"' in text
+    assert f"#define {p.upper()}_FORMAT_VERSION 1" in text
+    assert f"csched {c.__version__}" in text
+    # every file-scope definition is static; data is const (no mutable globals)
+    for line in code.splitlines():
+        if re.match(r"^[a-z_].*[=(]", line) and not line.startswith("extern"):
+            assert line.startswith(("static const ", "static inline ")), line
+    # weights stored input-major: W0 is [5][64]
+    if kind != "int8":
+        assert f"static const float {p}_W0[5][64]" in text or kind == "force"
+    else:
+        assert f"static const int8_t {p}_Q0[5][64]" in text
+    # documented API, no recursion
+    bodies = re.findall(r"static inline \w+ (\w+)\(([^)]*)\)\n\{(.*?)\n\}", code, re.S)
+    assert bodies
+    for name, _, body in bodies:
+        assert re.search(rf"\b{name}\(", body) is None, f"{name} calls itself"
+    public = [n for n, _, _ in bodies if not n.startswith(f"{p}__")]
+    expected = {"observe", "logits", "force", "step"} | (
+        {"policy_force"} if kind == "force" else {"select"}
+    )
+    assert {n.removeprefix(f"{p}_") for n in public} == expected
+    for name in public:
+        start = re.search(rf"static inline \w+ {name}\(", text).start()
+        doc = text[:start].rsplit("/**", 1)[1]
+        assert "@param" in doc, f"{name} lacks @param docs"
+
+
+# -- the compilers ----------------------------------------------------------------------------
+
+
+COMPILERS = [("gcc", "c"), ("clang", "c"), ("g++", "c++"), ("clang++", "c++")]
+
+
+@pytest.mark.parametrize(("cc", "lang"), COMPILERS)
+def test_compiles_clean_in_two_translation_units(built, tmp_path, cc, lang):
+    if shutil.which(cc) is None:
+        pytest.skip(f"needs {cc} (apt install {'clang' if 'clang' in cc else 'gcc g++'})")
+    _, headers, _, prefixes = built
+    includes = "".join(f'#include "{h.name}"\n' for h in headers.values())
+    calls = " ".join(f"{p}_step(s, &u);" for p in prefixes.values())
+    (tmp_path / "a.c").write_text(
+        includes + "int run(void);\nint run(void) { float s[4] = {0}; float u = 0.0f; "
+        f"{calls} return (int)u; }}\n"
+    )
+    (tmp_path / "b.c").write_text(includes + "int run(void);\nint main(void) { return run(); }\n")
+    std = ["-std=c99"] if lang == "c" else ["-x", "c++", "-std=c++11"]
+    cmd = [cc, *std, *STRICT, "-O2", f"-I{headers['index'].parent}", "a.c", "b.c", "-o", "prog"]
+    if lang == "c":
+        cmd.append("-lm")
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[:2000]
+    assert subprocess.run([str(tmp_path / "prog")]).returncode in range(256)
+
+
+# -- parity on the host ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("opt", ["-O2", "-O3 -march=native"])
+def test_c_network_matches_torch(built, states, opt):
+    arts, headers, libs, prefixes = built
+    cp = (
+        libs["index"]
+        if opt == "-O2"
+        else CPolicy(build_shared(headers["index"], "pol", opt=opt), "pol")
+    )
+    ref = _torch(arts["index"], states)
+    assert np.abs(cp.observe_batch(states) - c.observe(states)).max() <= 1e-6
+    assert np.abs(cp.logits_batch(c.observe(states)) - ref).max() <= LOGIT_TOL
+    keep = _not_tie(ref)
+    assert keep.mean() > 0.99
+    np.testing.assert_array_equal(cp.select_batch(states)[keep], ref.argmax(1)[keep])
+
+
+def test_single_state_calls_agree_with_batches(built, states):
+    arts, _, libs, _ = built
+    cp = libs["index"]
+    for s in states[:50]:
+        i = cp.select(s)
+        assert i == cp.select_batch(s[None])[0]
+        index, u = cp.step(s)
+        assert index == i and u == pytest.approx(cp.force(i, s), abs=0)
+    idx, u = cp.step_batch(states[:500])
+    np.testing.assert_array_equal(idx, cp.select_batch(states[:500]))
+    with pytest.raises(InputError, match=r"\(N, 4\)"):
+        cp.select_batch(np.zeros((3, 5)))
+
+
+def test_controller_laws_match_python_including_invalid_indices(built, states):
+    _, _, libs, _ = built
+    cp = libs["index"]
+    for index in (-1, 0, 1, 2, 3, 99):
+        diff = np.abs(
+            cp.force_batch(np.full(len(states), index), states) - c.controller_force(states, index)
+        )
+        assert diff.max() <= 1e-4, index
+    assert cp.force(7, states[0]) == 0.0
+    assert np.abs(cp.force_batch(np.zeros(len(states), int), states)).max() <= 4.0
+
+
+def test_horizontal_pole_takes_the_python_branch(built):
+    """At |cos theta| < 1e-3 SM drops its model term: u = gamma (2.5 N), not the 4 N clip."""
+    cp = built[2]["index"]
+    for theta in (math.pi / 2, math.pi / 2 - 5e-4, -math.pi / 2 + 1e-4):
+        s = np.array([[0.0, 0.0, theta, 0.0]], np.float32).astype(np.float64)
+        py = c.controller_force(s, 0)[0]
+        assert abs(py) == pytest.approx(2.5)
+        assert cp.force(0, s[0]) == pytest.approx(py, abs=1e-4)
+    s = np.array([[0.0, 0.0, math.pi / 2 - 2e-3, 0.0]], np.float32).astype(np.float64)
+    assert c.controller_force(s, 0)[0] == pytest.approx(4.0)
+    assert cp.force(0, s[0]) == pytest.approx(4.0)
+
+
+def test_header_uses_the_artifacts_plant_and_gains(tmp_path, states):
+    gains = dataclasses.replace(c.ControllerGains(), sm_gamma=1.5, lqr=(-1.0, -2.0, -20.0, -3.0))
+    plant = dataclasses.replace(c.PlantParams(), f_max=6.0, M=0.8)
+    art = dataclasses.replace(_artifact(3), gains=gains, plant=plant)
+    cp = CPolicy(build_shared(write_c_header(art, tmp_path, "alt"), "alt"), "alt")
+    for index in (0, 1, 2):
+        want = c.controller_force(states, index, gains, plant)
+        assert np.abs(cp.force_batch(np.full(len(states), index), states) - want).max() <= 1e-4
+    assert np.abs(cp.force_batch(np.full(len(states), 2), states)).max() == pytest.approx(6.0)
+
+
+def test_force_policy(built, states):
+    arts, _, libs, _ = built
+    cp = libs["force"]
+    want = arts["force"].scheduler()(states)
+    assert np.abs(cp.policy_force_batch(states) - want).max() <= 1e-4
+    index, u = cp.step(states[0])
+    assert index == -1 and u == pytest.approx(want[0], abs=1e-4)
+    with pytest.raises(InputError, match="force policy"):
+        cp.select_batch(states[:2])
+
+
+# -- verify -----------------------------------------------------------------------------------
+
+
+def test_verify_passes_and_counts_ties(built):
+    arts, _, libs, _ = built
+    summary = verify(arts["index"], libs["index"])
+    assert summary.passed and summary.states >= 10_000 and summary.edge_states > 50
+    st = verification_states(10_000)
+    ref = _torch(arts["index"], st)
+    assert summary.ties == int((~_not_tie(ref)).sum())
+    assert summary.controller_force_diff <= 1e-4
+    assert "PASSED" in summary.table() and "C (gcc, ctypes)" in summary.table()
+
+
+def test_verify_catches_a_header_from_another_policy(built, tmp_path):
+    arts, _, _, _ = built
+    other = CPolicy(
+        build_shared(write_c_header(_artifact(42), tmp_path, "other"), "other"), "other"
+    )
+    summary = verify(arts["index"], other, n_states=2000)
+    assert not summary.passed
+    row = summary.rows[0]
+    assert row.index_mismatches > 100 and row.max_output_diff > LOGIT_TOL
+    assert "FAIL" in summary.table()
+
+
+def test_verify_force_policy(built):
+    arts, _, libs, _ = built
+    summary = verify(arts["force"], libs["force"], n_states=2000)
+    assert summary.passed and summary.rows[0].max_force_diff <= 1e-4
+
+
+# -- int8 -------------------------------------------------------------------------------------
+
+
+def test_quantise_is_symmetric_per_output_channel():
+    w = np.random.default_rng(0).standard_normal((16, 8)).astype(np.float32)
+    w[3] *= 100.0
+    w[5] = 0.0
+    layer = quantise(w, np.zeros(16, np.float32))
+    assert layer.qweight.dtype == np.int8 and np.abs(layer.qweight).max() == 127
+    assert (np.abs(layer.qweight).max(axis=1)[[0, 1, 2, 3, 4]] == 127).all()
+    assert (layer.qweight[5] == 0).all()
+    err = np.abs(layer.qweight * layer.scale[:, None] - w)
+    assert (err <= layer.scale[:, None] / 2 + 1e-7).all()
+    assert layer.scale[3] > 50 * layer.scale[0]
+
+
+def test_int8_header_matches_numpy_emulation_and_reports(built, states):
+    arts, headers, libs, _ = built
+    text = headers["int8"].read_text()
+    assert "#define QPOL_INT8 1" in text and "static const int8_t qpol_Q1[64][64]" in text
+    emul = NumpyScheduler(arts["int8"], int8=True)
+    assert np.abs(libs["int8"].logits_batch(c.observe(states)) - emul.logits(states)).max() <= 1e-4
+    report = int8_report(arts["int8"], libs["int8"], states, libs["index"])
+    assert report.c_vs_emulation_mismatches == 0
+    float_ref = NumpyScheduler(arts["int8"], int8=False)
+    agree = np.mean(emul(states) == float_ref(states))
+    assert report.agreement_vs_float == pytest.approx(agree)
+    traj = c.rollout(c.benchmark_ics(), arts["index"].scheduler())
+    assert report.float_failures == int(traj.failed.sum())
+    assert report.episodes == 350 and 0 <= report.int8_failures <= 350
+
+
+# -- Cortex-M4F under QEMU --------------------------------------------------------------------
+
+
+def _need_target():
+    if missing_tools():
+        pytest.skip(f"needs {', '.join(missing_tools())} ({TOOLS_HINT})")
+
+
+@pytest.mark.parametrize("kind", ["index", "int8", "force"])
+def test_cortex_m4f_run_matches(built, kind):
+    _need_target()
+    arts, headers, libs, prefixes = built
+    summary = verify(
+        arts[kind],
+        int8_c_policy=libs[kind] if kind == "int8" else None,
+        n_states=1000,
+        target_header=headers[kind],
+        target_prefix=prefixes[kind],
+    )
+    t = summary.target
+    assert t is not None and t.states >= 1000 + summary.edge_states
+    assert t.passed, summary.table()
+    assert 1_000 < t.instructions_per_inference < 200_000
+    assert 0 < t.stack < 2048
+    if kind == "index":
+        assert 18_000 < t.flash < 22_000  # PITFALLS: about 19.5 KB for 5-64-64-3 at -Os
+    if kind == "int8":
+        assert t.flash < 8_000
