@@ -124,21 +124,36 @@ def _main(argv: Sequence[str] | None) -> int:
     perturb = _perturbation(args, len(ics))
     scenario = "noise" if args.noise else "disturbance" if args.disturbance else None
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--out {args.out}: cannot create ({exc.strerror})") from None
+    for s in scheds:
+        if getattr(s, "plant", c.DEFAULT_PLANT) != c.DEFAULT_PLANT:
+            print(
+                f"{PROG}: note: {s.name} was made for another plant; the benchmark runs "
+                "SPEC's plant",
+                file=sys.stderr,
+            )
 
     clean: list[EvalResult] | None = [] if scenario else None
     results: list[EvalResult] = []
-    for s in scheds:
-        if clean is not None:
-            clean += evaluate([s], ics, timing=False, progress=progress)
-        (r,) = evaluate([s], ics, timing=not args.no_timing, progress=progress, **perturb)
-        results.append(r)
-        if args.out is not None:
-            write_episodes_csv(r, args.out / f"episodes_{file_stem(r.scheduler)}.csv")
-
     title = f"{len(ics)} ICs from {ic_meta['source']}"
     if scenario:
         title += f", scenario {scenario} (seed {args.scenario_seed})"
+    try:
+        for s in scheds:
+            if clean is not None:
+                clean += evaluate([s], ics, timing=False, progress=progress)
+            (r,) = evaluate([s], ics, timing=not args.no_timing, progress=progress, **perturb)
+            results.append(r)
+            if args.out is not None:
+                write_episodes_csv(r, args.out / f"episodes_{file_stem(r.scheduler)}.csv")
+    except KeyboardInterrupt:
+        if results:  # keep what is done: the table of the finished schedulers
+            print(f"{title} (interrupted: {len(results)} of {len(scheds)} schedulers)")
+            print(format_table(results, clean[: len(results)] if clean is not None else None))
+        raise
     print(title)
     print(format_table(results, clean))
 

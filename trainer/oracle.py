@@ -105,13 +105,14 @@ class OracleScheduler:
         return self._act(states, self._chosen, offset)
 
     def _tick(self) -> None:
-        """Advance the progress bar by one decision (created on the first one)."""
+        """Advance the progress bar by this decision's simulated steps (a linear ETA)."""
         if not self.show_progress:
             return
+        steps = self.plant.episode_steps
         if self._bar is None:
-            total = -(-self.plant.episode_steps // self.replan)
-            self._bar = tqdm(total=total, desc="oracle", unit="decision", leave=False)
-        self._bar.update()
+            total = sum(range(steps, 0, -self.replan))
+            self._bar = tqdm(total=total, desc="oracle", unit="step", leave=False)
+        self._bar.update(steps - self._k)
         if self._bar.n >= self._bar.total:
             self._bar.close()
 
