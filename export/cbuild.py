@@ -170,6 +170,21 @@ class CPolicy:
             raise OperationError(f"cannot load {self.path}: {exc}") from None
         self.is_force = not hasattr(self.lib, f"{self.prefix}_ffi_select")
         self.n_out = int(self._fn("n_out", ctypes.c_int)())
+        self._state = (ctypes.c_float * 4)()
+        self._u = ctypes.c_float()
+        self._select1 = None if self.is_force else self._fn("select", ctypes.c_int, _F)
+        self._step1 = self._fn("step", ctypes.c_int, _F, _F)
+        self._force1 = self._fn("force", ctypes.c_float, ctypes.c_int, _F)
+
+    def _load(self, state: np.ndarray) -> ctypes.Array:
+        """Copy one state into the reusable float[4] buffer (cheap single-state calls)."""
+        values = np.asarray(state, dtype=np.float64).ravel()
+        if values.shape != (4,):
+            raise InputError(
+                f"a state has 4 values (x, dx, theta, dtheta), got shape {np.shape(state)}"
+            )
+        self._state[:] = values.tolist()
+        return self._state
 
     def _fn(self, name: str, restype: object, *argtypes: object) -> ctypes._CFuncPtr:
         fn = getattr(self.lib, f"{self.prefix}_ffi_{name}")
@@ -179,7 +194,9 @@ class CPolicy:
 
     def select(self, state: np.ndarray) -> int:
         """The controller index for one state (x, dx, theta, dtheta)."""
-        return int(self.select_batch(np.asarray(state).reshape(1, 4))[0])
+        if self._select1 is None:
+            raise InputError("a force policy selects no controller; use step or policy_force_batch")
+        return int(self._select1(self._load(state)))
 
     def select_batch(self, states: np.ndarray) -> np.ndarray:
         """Indices (N,) int64 for states (N, 4), one C loop."""
@@ -212,8 +229,7 @@ class CPolicy:
 
     def force(self, index: int, state: np.ndarray) -> float:
         """Force of controller `index` at one state, clipped; 0.0 for an invalid index."""
-        s = _f32(np.asarray(state).reshape(1, 4), 4, "state")
-        return float(self._fn("force", ctypes.c_float, ctypes.c_int, _F)(int(index), _ptr(s, _F)))
+        return float(self._force1(int(index), self._load(state)))
 
     def force_batch(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
         """Forces (N,) float32 of controllers `index` (N,) at states (N, 4)."""
@@ -238,10 +254,8 @@ class CPolicy:
 
     def step(self, state: np.ndarray) -> tuple[int, float]:
         """One control period: (index, force); index is -1 for a force policy."""
-        s = _f32(np.asarray(state).reshape(1, 4), 4, "state")
-        u = ctypes.c_float()
-        index = self._fn("step", ctypes.c_int, _F, _F)(_ptr(s, _F), ctypes.byref(u))
-        return int(index), float(u.value)
+        index = self._step1(self._load(state), ctypes.byref(self._u))
+        return int(index), float(self._u.value)
 
     def step_batch(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(indices (N,) int64, forces (N,) float32) for states (N, 4)."""
@@ -253,7 +267,7 @@ class CPolicy:
         )
         return idx, u
 
-    def bench_ns(self, states: np.ndarray, reps: int = 100) -> float:
+    def bench_ns(self, states: np.ndarray, reps: int = 20) -> float:
         """Nanoseconds per policy call (select, or policy_force), timed inside C."""
         s = _f32(states, 4, "states")
         fn = self._fn("bench", ctypes.c_double, _F, ctypes.c_int64, ctypes.c_int64)

@@ -1,0 +1,90 @@
+"""Per-inference latency of the exported policy, side by side: torch, onnxruntime, compiled C.
+
+Goal (issue 5): C <= 1 us per select on this machine; the paper's Python policy took ~33 us.
+"""
+
+from __future__ import annotations
+
+import timeit
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+import csched as c
+from csched.export import CPolicy, build_shared, export_onnx, write_c_header
+from csched.export.verify import verification_states
+
+C_SELECT_GOAL_NS = 1000.0
+BATCH = 1000
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    """The default 5-64-64-3 policy as torch scheduler, onnxruntime session and compiled C."""
+    out = tmp_path_factory.mktemp("bench_export")
+    torch.manual_seed(0)
+    art = c.PolicyArtifact(c.SchedulerPolicy())
+    cp = CPolicy(build_shared(write_c_header(art, out)))
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    sess = ort.InferenceSession(
+        str(export_onnx(art, out / "p.onnx", raw_state=True)),
+        opts,
+        providers=["CPUExecutionProvider"],
+    )
+    states = verification_states(BATCH)[:BATCH]
+    return art.scheduler(), sess, cp, states
+
+
+def _torch_call(sched, s1):
+    return lambda: sched(s1)
+
+
+def _ort_call(sess, s1):
+    feed = {"state": s1.astype(np.float32)}
+    return lambda: sess.run(["index"], feed)
+
+
+def _per_call_us(fn, number=2000):
+    return min(timeit.repeat(fn, number=number, repeat=3)) / number * 1e6
+
+
+def test_torch_single_sample(benchmark, setup):
+    sched, _, _, states = setup
+    benchmark(_torch_call(sched, states[:1]))
+    benchmark.extra_info["us_per_inference"] = benchmark.stats.stats.median * 1e6
+
+
+def test_onnxruntime_single_sample(benchmark, setup):
+    _, sess, _, states = setup
+    benchmark(_ort_call(sess, states[:1]))
+    benchmark.extra_info["us_per_inference"] = benchmark.stats.stats.median * 1e6
+
+
+def test_c_select_single_ctypes_call(benchmark, setup):
+    _, _, cp, states = setup
+    benchmark(cp.select, states[0])
+    benchmark.extra_info["us_per_inference"] = benchmark.stats.stats.median * 1e6
+
+
+def test_c_select_batched(benchmark, setup):
+    """C per select through one ctypes call per 1000 states, with torch and onnxruntime timed
+    side by side in the same test for the ratios, and the C harness's own clock."""
+    sched, sess, cp, states = setup
+    benchmark(cp.select_batch, states)
+    c_us = benchmark.stats.stats.median / BATCH * 1e6
+    torch_us = _per_call_us(_torch_call(sched, states[:1]), 500)
+    ort_us = _per_call_us(_ort_call(sess, states[:1]))
+    harness_ns = min(cp.bench_ns(states, reps=1) for _ in range(50))  # min: code, not load
+    benchmark.extra_info.update(
+        c_us_per_select_batched=c_us,
+        c_ns_per_select_harness=harness_ns,
+        torch_us_single=torch_us,
+        onnxruntime_us_single=ort_us,
+        torch_over_c=torch_us / c_us,
+        onnxruntime_over_c=ort_us / c_us,
+    )
+    assert harness_ns <= C_SELECT_GOAL_NS, f"C select {harness_ns:.0f} ns > {C_SELECT_GOAL_NS} ns"
+    assert c_us < ort_us < torch_us
