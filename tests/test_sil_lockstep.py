@@ -1,0 +1,167 @@
+"""SIL runs end to end: lockstep equals the quantised pure simulation, across processes over
+udp_multicast in a private namespace, over socketcan where vcan0 exists, and in real time."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+
+import numpy as np
+import pytest
+
+import csched as c
+from csched.firmware_sim import FirmwareConfig, SilOptions, run_sil
+from csched.firmware_sim.compare import logits
+from csched.firmware_sim.netns import namespace_exists
+from csched.frames import QuantisedScheduler, state_signals
+from csched.runtime.bus import has_vcan, make_config
+
+ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
+needs_netns = pytest.mark.skipif(
+    not (ROOT and shutil.which("ip")),
+    reason="needs root and iproute2 for a loopback-only network namespace (apt install iproute2)",
+)
+
+
+def virtual() -> object:
+    return make_config("virtual", f"test-{uuid.uuid4().hex}")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_lockstep_equals_the_quantised_simulation_exactly(policy_file, tmp_path):
+    ics = c.benchmark_ics(4)
+    seen: list[int] = []
+    out = tmp_path / "sil.json"
+
+    def on_episode(rec, cmp):  # the report on disk already holds every finished episode
+        seen.append(json.loads(out.read_text())["episodes"])
+
+    fw = FirmwareConfig(steps=120)
+    report = run_sil(policy_file, ics, SilOptions(virtual(), firmware=fw, json_out=out), on_episode)
+    assert seen == [1, 2, 3, 4]
+    art = c.load_policy(policy_file)
+    quant = c.rollout(ics, QuantisedScheduler(art.scheduler()), 120)
+    for rec in report.records:
+        traj = rec.trajectory(120)
+        i = rec.episode
+        assert np.array_equal(traj.indices[0], quant.indices[i])
+        np.testing.assert_allclose(traj.states[0], quant.states[i], rtol=0, atol=1e-12)
+        assert rec.failed == quant.failed[i] and rec.sources == "a" * rec.length
+    d = json.loads(out.read_text())
+    assert d["complete"] and d["episodes"] == 4
+    assert set(d) >= {"episodes", "failures", "agreement_with_sim", "frames", "rtt_us"}
+    assert set(d) >= {"fallbacks", "per_episode"}
+    assert set(d["frames"]) >= {"sent", "received", "lost", "rejected"}
+    assert set(d["rtt_us"]) >= {"p50", "p99"}
+    a = d["agreement_with_sim"]
+    assert a["unexplained"] == 0 and a["exact"] + a["quantisation_flips"] == 4
+
+
+def test_a_quantisation_flip_is_named_as_such(policy_file):
+    """Start on a near-tie (bisected between two ICs the policy treats differently), where the
+    quantised decision differs from the float one."""
+    art = c.load_policy(policy_file)
+    sched = art.scheduler()
+    ics = c.benchmark_ics()
+    decided = sched(ics)
+    a, b = ics[decided == decided[0]][0], ics[decided != decided[0]][0]
+    for _ in range(40):
+        m = (a + b) / 2
+        a, b = (m, b) if sched(m[None])[0] == sched(a[None])[0] else (a, m)
+    steps = np.array([s.scale for s in state_signals()])
+    near = a + np.random.default_rng(0).uniform(-1, 1, (4000, 4)) * steps
+    robust = np.ptp(np.sort(logits(art, near), axis=1)[:, -2:], axis=1) > 3e-7  # >> float noise
+    flips = near[robust & (sched(near) != QuantisedScheduler(sched)(near))]
+    assert len(flips)
+    report = run_sil(
+        policy_file, flips[:1], SilOptions(virtual(), firmware=FirmwareConfig(steps=5))
+    )
+    assert report.comparisons[0].agreement == "quantisation"
+    assert report.comparisons[0].first_mismatch == 0
+    assert 3e-7 < report.comparisons[0].logit_gap < 1e-4
+
+
+@needs_netns
+def test_udp_multicast_across_processes_in_a_namespace(policy_file, tmp_path):
+    ics = c.benchmark_ics(3)
+    out = tmp_path / "sil.json"
+    opts = SilOptions(
+        make_config("udp_multicast"), netns=True, firmware=FirmwareConfig(steps=100), json_out=out
+    )
+    report = run_sil(policy_file, ics, opts)
+    d = json.loads(out.read_text())
+    assert report.error is None and d["complete"], d["error"]
+    assert d["agreement_with_sim"]["unexplained"] == 0
+    assert d["agreement_with_sim"]["outcomes_equal"] == 3
+    assert d["frames"]["lost"] == 0 and d["frames"]["sent"] == d["scheduler"]["answered"]
+    assert d["scheduler_exit"] == 0  # stopped by SIGTERM, reported its stats
+    assert not namespace_exists(f"csched-sil-{os.getpid()}")
+
+
+@needs_netns
+def test_killing_the_scheduler_process_mid_episode(policy_file):
+    fw = FirmwareConfig(steps=30, reply_timeout_s=0.2)
+    opts = SilOptions(make_config("udp_multicast"), netns=True, firmware=fw, faults="kill:at=20")
+    report = run_sil(policy_file, c.benchmark_ics(2)[1:], opts)
+    rec = report.records[0]
+    assert report.error is None
+    assert report.scheduler_exit == -9  # SIGKILL, delivered by the plant's fault injector
+    assert rec.accepted == 20 and rec.fallback_step == 24 and rec.sources.endswith("f" * 6)
+
+
+@needs_netns
+def test_a_node_that_cannot_start_ends_the_run_with_an_error(policy_file, tmp_path):
+    out = tmp_path / "sil.json"
+    opts = SilOptions(
+        make_config("udp_multicast"),
+        netns=True,
+        backend_options={"no_such_option": 1},
+        json_out=out,
+        start_timeout_s=60,
+    )
+    report = run_sil(policy_file, c.benchmark_ics(2), opts)
+    assert report.error and report.error.startswith("scheduler node:")
+    assert report.scheduler_exit is not None
+    assert json.loads(out.read_text())["complete"] is False
+
+
+def test_udp_multicast_is_refused_outside_a_namespace(policy_file):
+    from csched.runtime.bus import loopback_only, open_bus
+
+    if loopback_only():
+        pytest.skip("optional: this test process already runs in a loopback-only namespace")
+    with pytest.raises(c.ConfigError, match="namespace"):
+        open_bus(make_config("udp_multicast"), (0x100,))
+    with pytest.raises(c.ConfigError, match="--netns"):
+        run_sil(policy_file, c.benchmark_ics(1), SilOptions(make_config("udp_multicast")))
+
+
+def test_socketcan_on_vcan0(policy_file):
+    if not has_vcan():
+        pytest.skip("optional: no SocketCAN vcan0 on this host (scripts/setup-vcan.sh creates it)")
+    opts = SilOptions(make_config("socketcan"), firmware=FirmwareConfig(steps=100))
+    report = run_sil(policy_file, c.benchmark_ics(2), opts)
+    d = report.to_dict()
+    assert report.error is None and d["frames"]["lost"] == 0
+    assert d["agreement_with_sim"]["unexplained"] == 0
+
+
+def test_realtime_mode_runs_on_the_fixed_step_loop(policy_file):
+    fw = FirmwareConfig(mode="realtime", steps=50, deadline_s=0.008)
+    opts = SilOptions(virtual(), backend="torch", firmware=fw)
+    report = run_sil(policy_file, c.benchmark_ics(2)[1:], opts)
+    rec = report.records[0]
+    assert report.error is None and rec.length == 50
+    assert rec.loop["ticks"] + rec.loop["skipped"] == 50
+    assert rec.accepted + rec.misses == 50 and len(rec.rtt_ns) == rec.accepted
+    assert rec.accepted > 25  # the loop really exchanged frames at 100 Hz
+    assert 0 < report.to_dict()["rtt_us"]["p50"] < 8000
