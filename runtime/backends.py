@@ -72,7 +72,11 @@ def make_backend(name: str, artifact: PolicyArtifact | str | Path, **options: An
 
 
 class TorchBackend:
-    """The artifact's torch module, single-threaded, under inference mode."""
+    """The artifact's torch layers, single-threaded, under inference mode.
+
+    The layers' `forward` is called in sequence, skipping `nn.Module.__call__` and its hook
+    machinery, which costs more than the 5-64-64-3 arithmetic itself (about half a call).
+    """
 
     name = "torch"
 
@@ -81,9 +85,13 @@ class TorchBackend:
         if threads is not None:
             torch.set_num_threads(threads)
         self.policy = artifact.policy.eval()
+        self.layers = list(self.policy.net)
         self.plant = artifact.plant
 
     def select(self, state: Sequence[float]) -> int:
         obs = c.observe(np.asarray(state, dtype=np.float64).reshape(1, 4), self.plant)
         with torch.inference_mode():
-            return int(torch.argmax(self.policy(torch.from_numpy(obs)), dim=1))
+            h = torch.from_numpy(obs)
+            for layer in self.layers:
+                h = layer.forward(h)
+            return int(torch.argmax(h, dim=1))

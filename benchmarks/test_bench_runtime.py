@@ -1,0 +1,171 @@
+"""Runtime latency gates: per-call inference of every backend and one full tick, against the 10 ms
+period, plus the ordering C < onnxruntime < torch measured side by side in the same run.
+
+Gates are set so noise cannot trip them. Each state is run REPEATS times back to back and its
+sample is the fastest of those: a preemption or a stolen vCPU slice delays one call, not three
+in a row, while a slower implementation slows all of them. The gated p99 is over those
+samples (the input-dependent tail of the cost); the raw wall-clock p99 and max of every call
+are reported beside it. The ordering compares medians of interleaved rounds.
+pytest-benchmark has no percentiles (pytest-benchmark#92), so the figures come from
+`csched.runtime.percentiles_us`; its own table shows one round (100 states) per row.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+import csched as c
+from csched.runtime import RealtimeOptions, make_backend, percentiles_us, realtime_session
+
+PERIOD_NS = round(c.DEFAULT_PLANT.period * 1e9)
+INFERENCE_BUDGET_NS = PERIOD_NS // 100
+"""Every backend's p99 per `select` call stays under 1 % of the control period."""
+TICK_BUDGET_NS = PERIOD_NS // 10
+"""One full tick (observe + select + controller force) stays under 10 % of the period."""
+ROUNDS, PER_ROUND, REPEATS, WARM_CALLS = 30, 100, 3, 5
+ORDER = ("c", "onnx", "torch")
+"""Expected from fastest to slowest."""
+
+
+@pytest.fixture(scope="module")
+def artifact() -> c.PolicyArtifact:
+    """A seeded 5-64-64-3 policy: the paper's architecture, so the cost is a trained one's."""
+    torch.manual_seed(0)
+    return c.PolicyArtifact(c.SchedulerPolicy(), trainer={"algorithm": "bench-seeded"})
+
+
+@pytest.fixture(scope="module")
+def backends(artifact, tmp_path_factory) -> dict:
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc (apt install gcc)")
+    work = tmp_path_factory.mktemp("runtime-bench")
+    return {
+        name: make_backend(name, artifact, **({} if name == "torch" else {"work_dir": work}))
+        for name in ORDER
+    }
+
+
+@pytest.fixture(scope="module")
+def states() -> list[np.ndarray]:
+    """The first PER_ROUND benchmark initial conditions, one (4,) row per call."""
+    return list(c.benchmark_ics()[:PER_ROUND])
+
+
+def timed_round(call: Callable[[np.ndarray], object], states: list, sink: list) -> None:
+    """Append the round's samples (ns) to `sink`: row 0 the fastest of REPEATS calls per state,
+    row 1 every call's own time (REPEATS per state)."""
+    clock = time.perf_counter_ns
+    for s in states[:WARM_CALLS]:  # the first calls after pytest-benchmark's bookkeeping are cold
+        call(s)
+    out = np.empty((REPEATS + 1, len(states)), np.int64)
+    for i, s in enumerate(states):
+        for r in range(1, REPEATS + 1):
+            t0 = clock()
+            call(s)
+            out[r, i] = clock() - t0
+    out[0] = out[1:].min(axis=0)
+    sink.append(out)
+
+
+@dataclass
+class Latency:
+    """Per-state samples by round, in ns (see `timed_round`)."""
+
+    rounds: list[np.ndarray]
+
+    def _row(self, row: slice | int) -> np.ndarray:
+        return np.concatenate([r[row].ravel() for r in self.rounds])
+
+    @property
+    def p50_us(self) -> float:
+        """Median of every call."""
+        return percentiles_us(self._row(slice(1, None)))["p50"]
+
+    @property
+    def p99_us(self) -> float:
+        """p99 over states of the fastest of REPEATS calls: what the gates use."""
+        return percentiles_us(self._row(0))["p99"]
+
+    def extra(self) -> dict[str, float]:
+        every = percentiles_us(self._row(slice(1, None)))
+        return {
+            "calls": int(self._row(slice(1, None)).size),
+            "p50_us": round(every["p50"], 2),
+            "p99_gated_us": round(self.p99_us, 2),
+            "p99_every_call_us": round(every["p99"], 2),
+            "max_every_call_us": round(every["max"], 2),
+        }
+
+
+def measure(benchmark, call: Callable, states: list) -> Latency:
+    """Warm up, then ROUNDS timed rounds through pytest-benchmark (or directly when disabled),
+    with the garbage collector frozen and off, as FixedStepLoop runs by default."""
+    for s in states[:50]:
+        call(s)
+    sink: list[np.ndarray] = []
+    with realtime_session(RealtimeOptions(gc_freeze=True)):
+        benchmark.pedantic(timed_round, args=(call, states, sink), rounds=ROUNDS, iterations=1)
+        while len(sink) < ROUNDS:  # benchmarking disabled (xdist, --benchmark-disable)
+            timed_round(call, states, sink)
+    return Latency(sink)
+
+
+def _tick(name: str, backend) -> Callable[[np.ndarray], float]:
+    """observe + select + force: in C for the C backend, else the backend plus the core's force."""
+    if name == "c":
+        return backend.policy.step
+
+    def tick(s: np.ndarray) -> float:
+        return float(c.controller_force(s.reshape(1, 4), backend.select(s))[0])
+
+    return tick
+
+
+@pytest.mark.parametrize("name", ORDER)
+def test_inference_p99_under_one_percent_of_the_period(benchmark, backends, states, latency, name):
+    lat = measure(benchmark, backends[name].select, states)
+    benchmark.extra_info.update(lat.extra() | {"budget_us": INFERENCE_BUDGET_NS / 1e3})
+    latency.record(f"select[{name}]", lat.p50_us, lat.p99_us)
+    assert lat.p99_us * 1e3 < INFERENCE_BUDGET_NS, (
+        f"{name} select p99 {lat.p99_us:.1f} µs (fastest of 3 per state) exceeds 1 % of the "
+        f"{PERIOD_NS / 1e6:g} ms period ({INFERENCE_BUDGET_NS / 1e3:g} µs)"
+    )
+
+
+@pytest.mark.parametrize("name", ORDER)
+def test_full_tick_p99_under_ten_percent_of_the_period(benchmark, backends, states, latency, name):
+    lat = measure(benchmark, _tick(name, backends[name]), states)
+    benchmark.extra_info.update(lat.extra() | {"budget_us": TICK_BUDGET_NS / 1e3})
+    latency.record(f"tick[{name}]", lat.p50_us, lat.p99_us)
+    assert lat.p99_us * 1e3 < TICK_BUDGET_NS, (
+        f"{name} tick p99 {lat.p99_us:.1f} µs (fastest of 3 per state) exceeds 10 % of the period "
+        f"({TICK_BUDGET_NS / 1e3:g} µs)"
+    )
+
+
+def test_backend_ordering_c_then_onnx_then_torch(benchmark, backends, states):
+    sinks: dict[str, list[np.ndarray]] = {name: [] for name in ORDER}
+
+    def interleaved() -> None:
+        for name in ORDER:
+            timed_round(backends[name].select, states, sinks[name])
+
+    for name in ORDER:
+        for s in states[:50]:
+            backends[name].select(s)
+    with realtime_session(RealtimeOptions(gc_freeze=True)):
+        benchmark.pedantic(interleaved, rounds=10, iterations=1)
+        while len(sinks["c"]) < 10:
+            interleaved()
+    medians = {name: Latency(sinks[name]).p50_us for name in ORDER}
+    benchmark.extra_info.update({f"{name}_p50_us": round(v, 2) for name, v in medians.items()})
+    assert medians["c"] < medians["onnx"] < medians["torch"], (
+        f"expected C < onnxruntime < torch per call, measured medians (µs): {medians}"
+    )
