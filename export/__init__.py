@@ -12,12 +12,22 @@ Stable API (other packages build on it; signatures do not change):
   `force_batch`, `step_batch`, `policy_force_batch` (force policies), `bench_ns`
 - `export_onnx(artifact, path, raw_state=False, int8=False) -> Path`
   (input `obs` [N, 5] or `state` [N, 4]; outputs `logits` + `index` int64, or `force` [N, 1])
+- `CScheduler(c_policy)`: a compiled policy as a scheduler for `csched.rollout`
+- `verify(artifact, c_policy=None, onnx_paths=(), ...) -> VerifySummary` (`.passed`, `.table()`,
+  `.to_dict()`): torch vs onnxruntime vs C (and optionally the Cortex-M4F under QEMU)
+- `export_policy(artifact, out_dir, to="all", prefix=..., int8=False, ...) -> ExportResult`:
+  what `csched-export` runs (stage, verify, then move the files in)
+- `run_on_target(header, states, prefix) -> TargetRun`, `target_size(header, prefix)`:
+  Cortex-M4F indices, outputs, instructions per inference, flash and stack
 """
 
-from .cbuild import CPolicy, build_shared
+from .cbuild import CPolicy, CScheduler, build_shared
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX, HEADER_FORMAT_VERSION, generate_c_header, write_c_header
+from .cortexm import TargetRun, TargetSize, run_on_target, target_size
 from .onnx_export import OPSET, build_onnx, export_onnx
+from .pipeline import ExportResult, export_policy
+from .verify import VerifySummary, verify
 from .weights import NumpyScheduler, dense_layers, quantise
 
 __all__ = [
@@ -25,13 +35,22 @@ __all__ = [
     "HEADER_FORMAT_VERSION",
     "OPSET",
     "CPolicy",
+    "CScheduler",
+    "ExportResult",
     "NumpyScheduler",
+    "TargetRun",
+    "TargetSize",
+    "VerifySummary",
     "build_onnx",
     "build_shared",
     "check_prefix",
     "dense_layers",
     "export_onnx",
+    "export_policy",
     "generate_c_header",
     "quantise",
+    "run_on_target",
+    "target_size",
+    "verify",
     "write_c_header",
 ]

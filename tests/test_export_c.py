@@ -30,6 +30,7 @@ from csched.export.verify import (
     LOGIT_TOL,
     TIE_GAP,
     int8_report,
+    target_check,
     verification_states,
     verify,
 )
@@ -305,7 +306,12 @@ def test_int8_header_matches_numpy_emulation_and_reports(built, states):
     float_ref = NumpyScheduler(arts["int8"], int8=False)
     agree = np.mean(emul(states) == float_ref(states))
     assert report.agreement_vs_float == pytest.approx(agree)
-    traj = c.rollout(c.benchmark_ics(), arts["index"].scheduler())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # 350 x 500 tiny forwards: threads only add contention
+    try:
+        traj = c.rollout(c.benchmark_ics(), arts["index"].scheduler())
+    finally:
+        torch.set_num_threads(threads)
     assert report.float_failures == int(traj.failed.sum())
     assert report.episodes == 350 and 0 <= report.int8_failures <= 350
 
@@ -322,16 +328,10 @@ def _need_target():
 def test_cortex_m4f_run_matches(built, kind):
     _need_target()
     arts, headers, libs, prefixes = built
-    summary = verify(
-        arts[kind],
-        int8_c_policy=libs[kind] if kind == "int8" else None,
-        n_states=1000,
-        target_header=headers[kind],
-        target_prefix=prefixes[kind],
-    )
-    t = summary.target
-    assert t is not None and t.states >= 1000 + summary.edge_states
-    assert t.passed, summary.table()
+    st = verification_states(1000)
+    t = target_check(arts[kind], headers[kind], prefixes[kind], kind == "int8", st)
+    assert t.states == len(st) > 1000
+    assert t.passed, t
     assert 1_000 < t.instructions_per_inference < 200_000
     assert 0 < t.stack < 2048
     if kind == "index":
