@@ -1,14 +1,11 @@
 """The C backend: the exported header compiled to a host shared library, called through ctypes.
 
 Built with the export package's own generator and build (`csched.export`), so the runtime runs
-exactly the C a microcontroller would; states are rounded to float32 as on the target. `select`
-calls the library's one-state entry point with a preallocated float buffer (about 1 µs a call),
-skipping the numpy round trip of the general-purpose `CPolicy.select`.
+exactly the C a microcontroller would; states are rounded to float32 as on the target.
 """
 
 from __future__ import annotations
 
-import ctypes
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,7 +15,7 @@ from csched.export import DEFAULT_PREFIX, CPolicy, build_shared, write_c_header
 
 
 class CBackend:
-    """`select` through the library of `csched.export.CPolicy`; cached by content hash."""
+    """`select` through `csched.export.CPolicy`; the library is cached by content hash."""
 
     name = "c"
 
@@ -41,11 +38,6 @@ class CBackend:
             lib = build_shared(header, prefix, out_dir=work_dir, opt=opt)
         self.library = lib
         self.policy = CPolicy(lib, prefix)
-        self._select = getattr(self.policy.lib, f"{prefix}_ffi_select")
-        self._select.argtypes = (ctypes.POINTER(ctypes.c_float),)
-        self._select.restype = ctypes.c_int
-        self._state = (ctypes.c_float * 4)()
 
     def select(self, state: Sequence[float]) -> int:
-        self._state[:] = state
-        return self._select(self._state)
+        return self.policy.select(state)
