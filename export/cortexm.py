@@ -228,6 +228,7 @@ def _size_in(header: Path, p: str, work: Path) -> TargetSize:
                 text += int(parts[1])
             elif parts[0].startswith(".rodata"):
                 rodata += int(parts[1])
+    # no recursion: the sum of all frames bounds the deepest chain (for the default net it is it)
     frames = [int(m) for m in re.findall(r"\t(\d+)\t", (work / "size_unit.su").read_text())]
     return TargetSize(text, rodata, sum(frames))
 
