@@ -168,6 +168,7 @@ def _main(argv: Sequence[str] | None) -> int:
     safe = resolve_fallback(args.safe_controller)
     if safe is None:
         raise ConfigError("--safe-controller must be SM, VF or LQR (the firmware needs one)")
+    as_artifact(args.policy)  # a bad policy file fails before anything starts
     bus, netns = _bus(args)
     ics = _ics(args)
     firmware = FirmwareConfig(
