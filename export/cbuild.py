@@ -159,7 +159,10 @@ def _ptr(a: np.ndarray, kind: type) -> ctypes._Pointer:
 
 
 class CPolicy:
-    """The compiled header, called through ctypes; states are rounded to float32 like on a target."""
+    """The compiled header, called through ctypes; states are rounded to float32 like on a target.
+
+    Single-state calls reuse one buffer: give each thread its own CPolicy.
+    """
 
     def __init__(self, lib_path: str | Path, prefix: str = DEFAULT_PREFIX) -> None:
         self.prefix = check_prefix(prefix)
@@ -168,6 +171,11 @@ class CPolicy:
             self.lib = ctypes.CDLL(str(self.path))
         except OSError as exc:
             raise OperationError(f"cannot load {self.path}: {exc}") from None
+        if not hasattr(self.lib, f"{self.prefix}_ffi_n_out"):
+            raise OperationError(
+                f"{self.path} holds no csched policy with prefix {self.prefix!r} "
+                "(build it with build_shared(header, prefix))"
+            )
         self.is_force = not hasattr(self.lib, f"{self.prefix}_ffi_select")
         self.n_out = int(self._fn("n_out", ctypes.c_int)())
         self._state = (ctypes.c_float * 4)()

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 import csched as c
-from csched.errors import InputError
+from csched.errors import InputError, OperationError
 from csched.export import (
     CPolicy,
     NumpyScheduler,
@@ -36,7 +36,7 @@ from csched.export.verify import (
 )
 from csched.export.weights import source_sha256
 
-GOLDEN = Path(__file__).parent / "golden" / "csched_policy.h"
+GOLDEN = Path(__file__).parent / "golden"
 DATE = re.compile(r"on \d{4}-\d\d-\d\dT[\d:]+\+00:00\.")
 STRICT = [
     "-Wall",
@@ -93,12 +93,15 @@ def _not_tie(logits):
 # -- the text ---------------------------------------------------------------------------------
 
 
-def test_golden_header_unchanged_but_for_the_date():
+@pytest.mark.parametrize(
+    ("name", "int8"), [("csched_policy.h", False), ("csched_policy_int8.h", True)]
+)
+def test_golden_header_unchanged_but_for_the_date(name, int8):
     art = _artifact(0, hidden=(8,))
-    text = DATE.sub("on <DATE>.", generate_c_header(art))
+    text = DATE.sub("on <DATE>.", generate_c_header(art, int8=int8))
     if os.environ.get("CSCHED_UPDATE_GOLDEN") == "1":
-        GOLDEN.write_text(text)
-    assert text == GOLDEN.read_text(), "regenerate with CSCHED_UPDATE_GOLDEN=1 if intended"
+        (GOLDEN / name).write_text(text)
+    assert text == (GOLDEN / name).read_text(), "regenerate with CSCHED_UPDATE_GOLDEN=1 if intended"
 
 
 @pytest.mark.parametrize("kind", ["index", "force", "int8"])
@@ -165,6 +168,19 @@ def test_compiles_clean_in_two_translation_units(built, tmp_path, cc, lang):
     proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[:2000]
     assert subprocess.run([str(tmp_path / "prog")]).returncode in range(256)
+
+
+def test_build_is_cached_and_errors_are_clear(built, tmp_path):
+    _, headers, libs, _ = built
+    assert build_shared(headers["index"], "pol") == libs["index"].path
+    with pytest.raises(OperationError, match="not found"):
+        build_shared(headers["index"], "pol", cc="no-such-cc")
+    broken = tmp_path / "broken.h"
+    broken.write_text(headers["index"].read_text().replace("static inline int pol_select", "int ("))
+    with pytest.raises(OperationError, match="failed"):
+        build_shared(broken, "pol", out_dir=tmp_path)
+    with pytest.raises(OperationError, match="no csched policy with prefix 'nope'"):
+        CPolicy(libs["index"].path, "nope")
 
 
 # -- parity on the host ------------------------------------------------------------------------
