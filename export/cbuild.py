@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -20,6 +21,9 @@ from csched.errors import InputError, OperationError
 
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX
+
+BANNER_DATE = re.compile(r" on \d{4}-\d\d-\d\dT[\d:]+\+00:00\.")
+"""The generation time in the header banner (the only part that changes between regenerations)."""
 
 CACHE_ENV = "CSCHED_EXPORT_CACHE"
 """Environment variable overriding where compiled libraries are cached."""
@@ -124,7 +128,8 @@ def build_shared(
     if shutil.which(cc) is None:
         raise OperationError(f"C compiler {cc!r} not found (apt install gcc, or pass cc=...)")
     shim = shim_source(p)
-    key = hashlib.sha256("\0".join((header, shim, cc, opt)).encode()).hexdigest()[:20]
+    undated = BANNER_DATE.sub("", header, count=1)  # regenerating must not defeat the cache
+    key = hashlib.sha256("\0".join((undated, shim, cc, opt)).encode()).hexdigest()[:20]
     target_dir = Path(out_dir) if out_dir is not None else cache_dir()
     lib = target_dir / f"lib{p}-{key}.so"
     if lib.exists():

@@ -25,6 +25,7 @@ from csched.export import (
     quantise,
     write_c_header,
 )
+from csched.export.cbuild import BANNER_DATE
 from csched.export.cortexm import missing_tools
 from csched.export.verify import (
     LOGIT_TOL,
@@ -37,7 +38,7 @@ from csched.export.verify import (
 from csched.export.weights import source_sha256
 
 GOLDEN = Path(__file__).parent / "golden"
-DATE = re.compile(r"on \d{4}-\d\d-\d\dT[\d:]+\+00:00\.")
+DATE = BANNER_DATE
 STRICT = [
     "-Wall",
     "-Wextra",
@@ -98,7 +99,7 @@ def _not_tie(logits):
 )
 def test_golden_header_unchanged_but_for_the_date(name, int8):
     art = _artifact(0, hidden=(8,))
-    text = DATE.sub("on <DATE>.", generate_c_header(art, int8=int8))
+    text = DATE.sub(" on <DATE>.", generate_c_header(art, int8=int8))
     if os.environ.get("CSCHED_UPDATE_GOLDEN") == "1":
         (GOLDEN / name).write_text(text)
     assert text == (GOLDEN / name).read_text(), "regenerate with CSCHED_UPDATE_GOLDEN=1 if intended"
@@ -173,6 +174,9 @@ def test_compiles_clean_in_two_translation_units(built, tmp_path, cc, lang):
 def test_build_is_cached_and_errors_are_clear(built, tmp_path):
     _, headers, libs, _ = built
     assert build_shared(headers["index"], "pol") == libs["index"].path
+    redated = tmp_path / "pol.h"
+    redated.write_text(DATE.sub(" on 2000-01-01T00:00:00+00:00.", headers["index"].read_text()))
+    assert build_shared(redated, "pol") == libs["index"].path
     with pytest.raises(OperationError, match="not found"):
         build_shared(headers["index"], "pol", cc="no-such-cc")
     broken = tmp_path / "broken.h"
