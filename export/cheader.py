@@ -48,8 +48,8 @@ def _dense_helpers(p: str, int8: bool, activation: str) -> str:
     act = "x[i] = x[i] > 0.0f ? x[i] : 0.0f;" if activation == "relu" else "x[i] = tanhf(x[i]);"
     if int8:
         dense = f"""/* out = (sum_i q[i][o] * in[i]) * s[o] + b[o]; int8 weights, float accumulate. */
-static inline void {p}__dense(const int8_t *q, const float *s, const float *b, const float *in,
-                              float *out, int n_in, int n_out)
+static inline void {p}__dense(const int8_t *q, const float *s, const float *b,
+    const float *in, float *out, int n_in, int n_out)
 {{
     int i, o;
     for (o = 0; o < n_out; ++o) {{

@@ -26,15 +26,24 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("policy", help="a csched policy file (policy.pt)")
     p.add_argument("--to", choices=FORMATS, default="all", help="what to write (default: all)")
-    p.add_argument("-o", "--out-dir", default=".", help="output directory (default: .)")
     p.add_argument(
-        "--name", default=DEFAULT_PREFIX, help=f"C prefix and file stem (default {DEFAULT_PREFIX})"
+        "-o", "--out-dir", metavar="DIR", default=".", help="output directory (default: .)"
+    )
+    p.add_argument(
+        "--name",
+        metavar="PREFIX",
+        default=DEFAULT_PREFIX,
+        help=f"C prefix and file stem (default {DEFAULT_PREFIX})",
     )
     p.add_argument("--int8", action="store_true", help="int8 weights in the C header")
     p.add_argument("--no-verify", action="store_true", help="write without the parity check")
     p.add_argument("--no-target", action="store_true", help="skip the Cortex-M4F run under QEMU")
     p.add_argument(
-        "--states", type=int, default=N_STATES, help=f"random parity states (default {N_STATES})"
+        "--states",
+        metavar="N",
+        type=int,
+        default=N_STATES,
+        help=f"random parity states (default {N_STATES})",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     return p

@@ -95,8 +95,8 @@ static const float csched_policy_B1[3] = {
 };
 
 /* out = (sum_i q[i][o] * in[i]) * s[o] + b[o]; int8 weights, float accumulate. */
-static inline void csched_policy__dense(const int8_t *q, const float *s, const float *b, const float *in,
-                              float *out, int n_in, int n_out)
+static inline void csched_policy__dense(const int8_t *q, const float *s, const float *b,
+    const float *in, float *out, int n_in, int n_out)
 {
     int i, o;
     for (o = 0; o < n_out; ++o) {
