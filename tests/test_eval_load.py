@@ -62,3 +62,11 @@ def test_foreign_and_missing(tmp_path):
 def test_eval_time_is_a_positive_median():
     us = eval_time_us(c.PreferenceScheduler(), c.benchmark_ics(10), calls=20)
     assert 0 < us < 1e5
+
+
+def test_csnn_file_without_its_module_is_a_clear_error(tmp_path, monkeypatch):
+    path = tmp_path / "net.pt"
+    torch.save({"format": "csched-csnn", "version": 1}, path)
+    monkeypatch.setitem(sys.modules, "csched.trainer.csnn", None)  # import now fails
+    with pytest.raises((ConfigError, ImportError)):
+        load_scheduler(str(path))

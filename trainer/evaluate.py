@@ -80,7 +80,9 @@ def load_scheduler(spec: str, oracle: dict[str, Any] | None = None) -> c.Schedul
     if _peek_format(path) == CSNN_FORMAT:
         try:
             from .csnn import load_csnn
-        except ImportError:
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__package__}.csnn":
+                raise
             raise ConfigError(
                 f"{path}: a CSNN file, but this csched has no csched.trainer.csnn to load it"
             ) from None
@@ -234,6 +236,11 @@ def to_json(results: Sequence[EvalResult], **meta: Any) -> dict[str, Any]:
     }
 
 
+def _g(v: float) -> str:
+    """A cost with 4 significant digits (costs span 0.01 to 1000)."""
+    return f"{v:.4g}"
+
+
 def format_table(
     results: Sequence[EvalResult], baseline: Sequence[EvalResult] | None = None
 ) -> str:
@@ -258,15 +265,15 @@ def format_table(
             r.scheduler,
             f"{s.failures}/{s.episodes}",
             f"{100 * s.fail_rate:.1f}",
-            f"{s.mean_cost:.1f} [{lo:.1f}, {hi:.1f}]",
-            f"{s.mean_cost_nonfail:.2f}",
-            f"{r.authors.mean_cost:.1f}",
+            f"{_g(s.mean_cost)} [{_g(lo)}, {_g(hi)}]",
+            _g(s.mean_cost_nonfail),
+            _g(r.authors.mean_cost),
             f"{s.switches_per_episode:.1f}",
-            f"{r.eval_us_per_call:.0f}",
+            f"{r.eval_us_per_call:.3g}",
         ]
         if baseline is not None:
             clean = baseline[j].summary.mean_cost
-            row += [f"{clean:.1f}", f"{100 * (s.mean_cost - clean) / clean:+.1f}"]
+            row += [_g(clean), f"{100 * (s.mean_cost - clean) / clean:+.1f}"]
         rows.append(row)
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = [
