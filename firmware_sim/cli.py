@@ -72,6 +72,11 @@ def _parser() -> argparse.ArgumentParser:
         "--fallback-after", type=int, default=5, help="N missed periods latch the safe controller"
     )
     p.add_argument("--safe-controller", default="VF", help="SM|VF|LQR (default VF)")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        help="realtime: run both nodes at this SCHED_FIFO priority 1..99 (root or CAP_SYS_NICE)",
+    )
     p.add_argument("--work-dir", type=Path, help="where the C/ONNX backends build (default: temp)")
     p.add_argument(
         "--quantisation",
@@ -178,6 +183,7 @@ def _main(argv: Sequence[str] | None) -> int:
         fallback_after=args.fallback_after,
         safe_index=safe,
         steps=args.steps or c.DEFAULT_PLANT.episode_steps,
+        rt_priority=args.rt_priority,
     )
     options = SilOptions(
         bus=bus,

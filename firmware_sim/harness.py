@@ -112,6 +112,7 @@ class SilReport:
             "fallback": rec.fallback_step is not None,
             "fallback_step": rec.fallback_step,
             "rtt_us": {"p50": rtt["p50"], "p99": rtt["p99"], "max": rtt["max"]},
+            "late_rtt_us": [t / 1e3 for t in rec.late_rtt_ns],
             "loop_misses": rec.loop.get("misses", 0),
         }
 

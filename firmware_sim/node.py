@@ -26,7 +26,7 @@ import csched as c
 from csched.errors import CschedError, InputError
 from csched.frames import INDEX_ID, STATE_ID
 from csched.params import params_from_dict, params_to_dict
-from csched.runtime import make_backend
+from csched.runtime import RealtimeOptions, make_backend, realtime_session
 from csched.runtime.bus import BusConfig, open_bus
 from csched.runtime.can_node import SchedulerNode
 
@@ -105,12 +105,15 @@ def _serve_scheduler(config: NodeConfig) -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    _emit("ready", pid=os.getpid())
+    realtime = config.firmware.mode == "realtime"
+    options = RealtimeOptions(rt_priority=config.firmware.rt_priority, gc_freeze=realtime)
     try:
-        stats = node.serve(stop)
+        with realtime_session(options) as report:
+            _emit("ready", pid=os.getpid())
+            stats = node.serve(stop)
     finally:
         node.bus.shutdown()
-    _emit("stats", stats=stats.to_dict())
+    _emit("stats", stats=stats.to_dict() | {"realtime": report})
 
 
 def _serve_plant(config: NodeConfig) -> None:

@@ -37,12 +37,20 @@ from csched.frames import (
 )
 from csched.metrics import raw_costs
 from csched.plant import reference_step
-from csched.runtime import FixedStepLoop, MonotonicClock, TickRecord, percentiles_us
+from csched.runtime import (
+    FixedStepLoop,
+    MonotonicClock,
+    RealtimeOptions,
+    TickRecord,
+    percentiles_us,
+)
 from csched.runtime.bus import frame
 
 from .faults import FaultInjector
 
 MODES = ("lockstep", "realtime")
+END_DRAIN_S = 0.02
+"""Realtime: how long an episode's end waits for a last answer still in flight."""
 REJECT_KINDS = ("crc", "malformed", "range", "unknown_index", "repeated", "late")
 
 
@@ -56,6 +64,7 @@ class FirmwareConfig:
     fallback_after: int = 5  # N consecutive missed periods latch the safe controller
     safe_index: int = c.VF  # lowest single-controller failure rate on the benchmark
     steps: int = 500
+    rt_priority: int | None = None  # realtime: SCHED_FIFO priority of the firmware loop
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -70,6 +79,7 @@ class FirmwareConfig:
             raise ConfigError(f"safe controller must be 0..{len(c.CONTROLLERS) - 1}")
         if self.steps < 1:
             raise ConfigError("steps must be >= 1")
+        RealtimeOptions(rt_priority=self.rt_priority)  # validates the priority
 
 
 @dataclass
@@ -91,6 +101,7 @@ class EpisodeRecord:
     invalid_states: int = 0
     fallback_step: int | None = None
     rtt_ns: list[int] = field(default_factory=list)
+    late_rtt_ns: list[int] = field(default_factory=list)
     compute_us: list[int] = field(default_factory=list)
     loop: dict[str, Any] = field(default_factory=dict)
 
@@ -134,6 +145,7 @@ class EpisodeRecord:
             "invalid_states": self.invalid_states,
             "fallback_step": self.fallback_step,
             "rtt_ns": self.rtt_ns,
+            "late_rtt_ns": self.late_rtt_ns,
             "compute_us": self.compute_us,
             "loop": self.loop,
         }
@@ -172,6 +184,7 @@ class PlantNode:
         self.clock = MonotonicClock()
         self.counter = 0
         self.answered = [False] * COUNTER_MODULO
+        self.sent_ns = [0] * COUNTER_MODULO
 
     # -- frames ------------------------------------------------------------------------------
     def _send(self, frame_id: int, payload: bytes) -> bool:
@@ -219,6 +232,7 @@ class PlantNode:
             return None
         if not waiting or answer.counter != self.counter:
             rec.rejected["late"] += 1
+            rec.late_rtt_ns.append(self.clock.now_ns() - self.sent_ns[answer.counter])
             return None
         self.answered[answer.counter] = True
         rec.accepted += 1
@@ -239,9 +253,10 @@ class PlantNode:
                 rec.compute_us.append(answer.compute_us)
                 return answer
 
-    def _drain(self, rec: EpisodeRecord) -> None:
-        """Count whatever is queued without waiting (answers after a fallback or an episode)."""
-        while (msg := self._next_frame(0.0)) is not None:
+    def _drain(self, rec: EpisodeRecord, wait_s: float = 0.0) -> None:
+        """Count what is queued (answers after a fallback or an episode), waiting up to `wait_s`
+        for each further frame."""
+        while (msg := self._next_frame(wait_s)) is not None:
             self._classify(msg, rec, waiting=False)
 
     # -- one period --------------------------------------------------------------------------
@@ -262,7 +277,7 @@ class PlantNode:
             payload = None
         if payload is not None:
             self.answered[self.counter] = False
-            t_send = self.clock.now_ns()
+            t_send = self.sent_ns[self.counter] = self.clock.now_ns()
             if self._send(STATE_ID, payload):
                 rec.sent += 1
                 wait = cfg.deadline_s if cfg.mode == "realtime" else cfg.reply_timeout_s
@@ -322,7 +337,9 @@ class PlantNode:
         else:
             self._realtime(rec)
         self.faults.end_episode()
-        self._drain(rec)
+        last = (self.counter - 1) % COUNTER_MODULO
+        in_flight = rec.sent > 0 and not self.answered[last] and self.config.mode == "realtime"
+        self._drain(rec, END_DRAIN_S if in_flight else 0.0)  # a late last answer counts here
         return rec
 
     def _decide_and_apply(self, rec: EpisodeRecord, k: int, index: int) -> bool:
@@ -344,6 +361,7 @@ class PlantNode:
             fallback="hold",
             initial_index=self.config.safe_index,
             max_misses=self.config.fallback_after,
+            realtime=RealtimeOptions(rt_priority=self.config.rt_priority),
         )
 
         def step(k: int) -> int:
@@ -359,3 +377,4 @@ class PlantNode:
         result = loop.run(step, apply, ticks=self.config.steps)
         rec.loop = result.stats("firmware").to_dict()
         rec.loop.pop("histogram", None)
+        rec.loop["realtime"] = result.realtime
