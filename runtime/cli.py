@@ -21,7 +21,7 @@ from .backends import as_artifact, backend_names, make_backend
 from .closed_loop import ClosedLoopResult, injected_ticks, run_closed_loop
 from .loop import HOLD, FixedStepLoop
 from .realtime import RealtimeOptions
-from .stats import json_safe
+from .stats import json_safe, percentiles_us
 
 PROG = "csched-run"
 
@@ -46,7 +46,9 @@ def _parser() -> argparse.ArgumentParser:
         "--max-misses", type=int, default=3, help="K consecutive misses raise a fault (default 3)"
     )
     p.add_argument("--stop-on-fault", action="store_true", help="end the run at the first fault")
-    p.add_argument("--spin-us", type=float, default=300.0, help="spin before a release (µs)")
+    p.add_argument(
+        "--spin-us", type=float, default=1000.0, help="spin before each release (µs, default 1000)"
+    )
     p.add_argument("--inject-delay-ms", type=float, default=0.0, help="stall to inject (ms)")
     p.add_argument("--inject-every", type=int, help="stall ticks K-1, 2K-1, ... (with a delay)")
     p.add_argument("--cpu", type=int, help="pin the loop to this CPU")
@@ -55,6 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--ics", type=Path, help="initial conditions CSV (default: the benchmark set)")
     p.add_argument("--work-dir", type=Path, help="where the C/ONNX backends build (default: temp)")
     p.add_argument("--json", type=Path, help="write stats and outcome as JSON here")
+    p.add_argument("--ticks", type=Path, help="write every tick as CSV here (times in ns from t0)")
     return p
 
 
@@ -78,13 +81,19 @@ def _report(res: ClosedLoopResult, backend: str, args: argparse.Namespace) -> di
     out["realtime"] = res.loop.realtime
     out["policy"] = str(args.policy)
     if args.inject_every is not None:
-        n = len(res.loop.records) + res.loop.skipped
+        stalled = injected_ticks(len(res.loop.records) + res.loop.skipped, args.inject_every)
+        late = {r.tick: r.lateness_ns for r in res.loop.records}
         out["inject"] = {
             "delay_ms": args.inject_delay_ms,
             "every": args.inject_every,
-            "ticks": len(injected_ticks(n, args.inject_every)),
-            "fallback_exactly_on_injected": res.fallback_ticks
-            == injected_ticks(n, args.inject_every),
+            "ticks": len(stalled),
+            "fallback_exactly_on_injected": res.fallback_ticks == stalled,
+            "next_tick_lateness_us": percentiles_us(
+                [late[k + 1] for k in stalled if k + 1 in late]
+            ),
+            "second_tick_lateness_us": percentiles_us(
+                [late[k + 2] for k in stalled if k + 2 in late]
+            ),
         }
     return out
 
@@ -109,6 +118,12 @@ def _print_outcome(res: ClosedLoopResult, out: dict) -> None:
             f"inject   {inj['delay_ms']:g} ms on every {inj['every']}th tick ({inj['ticks']} "
             f"ticks); fallback exactly on them: "
             f"{'yes' if inj['fallback_exactly_on_injected'] else 'NO'}"
+        )
+        nxt, second = inj["next_tick_lateness_us"], inj["second_tick_lateness_us"]
+        print(
+            f"         lateness after a stall: next tick p50 {nxt['p50']:.0f} µs, "
+            f"the one after p50 {second['p50']:.1f} / max {second['max']:.1f} µs "
+            "(back on t0 + k·T)"
         )
     print("realtime " + "; ".join(f"{k}: {v}" for k, v in res.loop.realtime.items()))
     print(f"stopped  {res.loop.stop_reason}")
@@ -161,6 +176,9 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.json:
         atomic_write_text(args.json, json.dumps(json_safe(out), indent=2) + "\n")
         print(f"wrote {args.json}")
+    if args.ticks:
+        atomic_write_text(args.ticks, res.loop.ticks_csv())
+        print(f"wrote {args.ticks}")
     return 0
 
 

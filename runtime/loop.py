@@ -89,6 +89,20 @@ class LoopResult:
     stop_reason: str
     realtime: dict[str, str] = field(default_factory=dict)
 
+    def ticks_csv(self) -> str:
+        """One row per executed tick, times in ns from t0 (release = tick * period exactly)."""
+        rows = [
+            "tick,release_ns,start_ns,end_ns,lateness_ns,compute_ns,selected,output,met,fault,"
+            "skipped_before"
+        ]
+        rows += [
+            f"{r.tick},{r.release_ns - self.t0_ns},{r.start_ns - self.t0_ns},"
+            f"{r.end_ns - self.t0_ns},{r.lateness_ns},{r.compute_ns},{r.selected},{r.output},"
+            f"{int(r.met)},{int(r.fault)},{r.skipped_before}"
+            for r in self.records
+        ]
+        return "\n".join(rows) + "\n"
+
     def stats(self, backend: str = "") -> DeadlineStats:
         """Deadline statistics of this run."""
         return DeadlineStats.from_samples(
@@ -110,7 +124,8 @@ class FixedStepLoop:
     `fallback` is "hold" or a controller name/index; `initial_index` is what "hold" gives before
     any output. `max_misses` K consecutive missed periods (over-budget ticks and skipped releases)
     raise a fault; with `stop_on_fault` the run then ends. `spin_s` is how long before a release
-    the loop stops sleeping and spins on the clock.
+    the loop stops sleeping and spins on the clock: 1 ms by default, which absorbs the wake-up
+    latency of a loaded virtual machine at the cost of up to 10 % of one core.
     """
 
     def __init__(
@@ -122,7 +137,7 @@ class FixedStepLoop:
         initial_index: int = VF,
         max_misses: int = 3,
         stop_on_fault: bool = False,
-        spin_s: float = 3e-4,
+        spin_s: float = 1e-3,
         clock: Clock | None = None,
         realtime: RealtimeOptions | None = None,
     ) -> None:

@@ -10,15 +10,18 @@ from csched.runtime.cli import main
 
 
 def test_short_torch_run_prints_tables_and_writes_json(policy_file, tmp_path, capsys):
-    out = tmp_path / "run.json"
-    rc = main([str(policy_file), "--backend", "torch", "--duration", "0.3", "--json", str(out)])
-    assert rc == 0
+    out, ticks = tmp_path / "run.json", tmp_path / "ticks.csv"
+    args = ["--duration", "0.3", "--json", str(out), "--ticks", str(ticks)]
+    assert main([str(policy_file), "--backend", "torch", *args]) == 0
     text = capsys.readouterr().out
     assert "deadline stats  backend=torch" in text and "control" in text and "realtime" in text
     d = json.loads(out.read_text())
     assert d["ticks"] + d["skipped"] == 30 and d["period_ms"] == 10.0 and d["backend"] == "torch"
     assert {"p50", "p99", "max"} <= set(d["compute_us"]) and d["compute_us"]["p50"] > 0
     assert d["control"]["partial_episode_steps"] == 30 and d["control"]["episodes"] == 0
+    rows = ticks.read_text().splitlines()[1:]
+    assert len(rows) == d["ticks"]
+    assert all(int(r.split(",")[1]) == int(r.split(",")[0]) * 10_000_000 for r in rows)
 
 
 def test_inject_report_names_the_fallback_ticks(policy_file, tmp_path):
@@ -27,6 +30,7 @@ def test_inject_report_names_the_fallback_ticks(policy_file, tmp_path):
     assert main([*args, "--inject-delay-ms", "15", "--inject-every", "20"]) == 0
     d = json.loads(out.read_text())
     assert d["inject"]["ticks"] == 2
+    assert d["inject"]["next_tick_lateness_us"]["p50"] > 4_000  # 15 ms stall, 10 ms period
     assert {19, 39} <= set(d["fallback_ticks"])  # the stalls always miss; load may add others
 
 

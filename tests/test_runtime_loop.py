@@ -53,6 +53,15 @@ def test_oversleep_beyond_the_spin_window_shows_as_lateness_without_drift():
     assert res.records[-1].release_ns == res.t0_ns + 49 * 10 * MS
 
 
+def test_ticks_csv_has_one_row_per_tick_on_the_exact_schedule():
+    clock = FakeClock()
+    res = FixedStepLoop(0.01, clock=clock).run(scripted(clock, lambda k: 5 * US), ticks=4)
+    header, *rows = res.ticks_csv().splitlines()
+    assert header.startswith("tick,release_ns,start_ns") and len(rows) == 4
+    assert [int(r.split(",")[1]) for r in rows] == [0, 10 * MS, 20 * MS, 30 * MS]
+    assert int(rows[2].split(",")[5]) == 5 * US + clock.read_cost_ns  # the end-time read
+
+
 def test_wait_until_returns_at_once_when_the_target_has_passed():
     clock = FakeClock(start_ns=10 * MS)
     assert wait_until(clock, 5 * MS, spin_ns=0) >= 10 * MS
