@@ -37,7 +37,7 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog=PROG,
         description="Benchmark controller schedulers on the SPEC §8 initial conditions "
-        "(350 ICs, 5 s each): failures, cost J with 95 %% CI, switches, evaluation time.",
+        "(350 ICs, 5 s each): failures, cost J with 95 % CI, switches, evaluation time.",
         epilog=f"Built-ins: {', '.join(BUILTINS)}. Without --ics the ICs are "
         f"c.benchmark_ics(N, SEED), default seed {c.BENCHMARK_SEED}: the same set for everyone.",
     )

@@ -237,8 +237,8 @@ def to_json(results: Sequence[EvalResult], **meta: Any) -> dict[str, Any]:
 
 
 def _g(v: float) -> str:
-    """A cost with 4 significant digits (costs span 0.01 to 1000)."""
-    return f"{v:.4g}"
+    """A cost with 4 significant digits (costs span 0.01 to 1000); '-' when missing."""
+    return "-" if math.isnan(v) else f"{v:.4g}"
 
 
 def format_table(
@@ -269,7 +269,7 @@ def format_table(
             _g(s.mean_cost_nonfail),
             _g(r.authors.mean_cost),
             f"{s.switches_per_episode:.1f}",
-            f"{r.eval_us_per_call:.3g}",
+            "-" if math.isnan(r.eval_us_per_call) else f"{r.eval_us_per_call:.3g}",
         ]
         if baseline is not None:
             clean = baseline[j].summary.mean_cost
