@@ -247,7 +247,8 @@ class PlantNode:
             msg = self._next_frame(max(0, deadline_ns - self.clock.now_ns()) / 1e9)
             if msg is None:
                 return None
-            answer = self._classify(msg, rec, waiting=True)
+            on_time = self.clock.now_ns() <= deadline_ns  # read after a preemption: too late
+            answer = self._classify(msg, rec, waiting=on_time)
             if answer is not None:
                 rec.rtt_ns.append(self.clock.now_ns() - t_send)
                 rec.compute_us.append(answer.compute_us)
