@@ -31,6 +31,7 @@ from csched.export.verify import (
     LOGIT_TOL,
     TIE_GAP,
     int8_report,
+    output_scale,
     target_check,
     verification_states,
     verify,
@@ -291,6 +292,25 @@ def test_verify_catches_a_header_from_another_policy(built, tmp_path):
     row = summary.rows[0]
     assert row.index_mismatches > 100 and row.max_output_diff > LOGIT_TOL
     assert "FAIL" in summary.table()
+
+
+def test_small_logits_keep_the_absolute_limits(built, states):
+    arts, _, _, _ = built
+    assert (output_scale(arts["index"], c.observe(states)) == 1.0).all()
+
+
+def test_large_weights_are_judged_at_float32_resolution(tmp_path):
+    """CEM-sized weights (std 2.5) give logits in the thousands: torch float32 itself is then
+    ~4e-4 off float64, so the limits scale with the sums rounded; the C still passes."""
+    art = _artifact(7)
+    with torch.no_grad():
+        for t in art.policy.parameters():
+            t.normal_(0.0, 2.5)
+    cp = CPolicy(build_shared(write_c_header(art, tmp_path, "big"), "big"), "big")
+    summary = verify(art, cp, n_states=2000)
+    assert summary.max_scale > 1000 and summary.passed, summary.table()
+    row = summary.rows[0]
+    assert row.index_mismatches == 0 and row.max_scaled_diff < 1e-5
 
 
 def test_verify_force_policy(built):
