@@ -71,7 +71,8 @@ class ProgressBar(Callback):
     """tqdm on stderr: the budget's progress with the score, difficulty and elapsed time."""
 
     def __init__(self, budget: Budget, score_key: str, disable: bool = False) -> None:
-        self.total, self.unit = budget.progress_total()
+        total, self.unit = budget.progress_total()
+        self.total = int(total)
         self.score_key = score_key
         self.disable = disable
         self.bar: tqdm | None = None
@@ -92,10 +93,12 @@ class ProgressBar(Callback):
     def on_update(self, trainer: Any, record: Record) -> bool:
         if self.bar is None:
             return True
-        key = {"gen": "generation", "step": "timesteps"}.get(self.unit)
-        now = float(record[key]) if key else time.perf_counter() - self._t0
-        self.bar.update(min(now, self.total) - self._done)
-        self._done = min(now, self.total)
+        key = {"gen": trainer.x_key, "step": "timesteps"}.get(self.unit)
+        now = float(record[key]) if key else float(int(time.perf_counter() - self._t0))
+        now = min(now, self.total)
+        if now > self._done:
+            self.bar.update(now - self._done)
+            self._done = now
         score = record.get(self.score_key)
         self.bar.set_postfix(
             {

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -54,10 +55,24 @@ def _parser() -> argparse.ArgumentParser:
     es.add_argument("--curriculum-every", type=int, default=100, help="generations per step")
     es.add_argument("--min-steps", type=int, default=500, help="shortest early episode")
     es.add_argument("--validate-every", type=int, default=10)
+    es.add_argument("--validation-ics", type=int, default=100, help="best-so-far selection set")
     es.add_argument("--workers", type=int, default=1, help="processes sharing the population")
+    es.add_argument(
+        "--init",
+        choices=("random", "heuristic"),
+        default="random",
+        help="start from the seeded random MLP or an imitation of the heuristic",
+    )
     sb = p.add_argument_group("stable-baselines3 (ppo, a2c, dqn, ppo-force, a2c-force)")
     sb.add_argument("--n-envs", type=int, help="parallel envs (default per algorithm)")
     sb.add_argument("--no-tensorboard", action="store_true")
+    sb.add_argument(
+        "--hyperparam",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an SB3 constructor argument, e.g. n_steps=256 (repeatable)",
+    )
     cs = p.add_argument_group("csnn")
     cs.add_argument("--trajectories", type=int, default=5000, help="per controller")
     cs.add_argument("--epochs", type=int, default=30)
@@ -65,13 +80,24 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _budget(args: argparse.Namespace) -> Budget:
-    if args.algorithm == "csnn":
-        return (
-            Budget(args.budget, args.generations, args.timesteps or None)
-            if (args.budget or args.generations or args.timesteps)
-            else Budget(generations=args.epochs)
-        )
+    """The limits given; csnn counts epochs as generations and defaults to --epochs."""
+    if args.algorithm == "csnn" and not (args.budget or args.generations or args.timesteps):
+        return Budget(generations=args.epochs)
     return Budget(args.budget, args.generations, args.timesteps)
+
+
+def _hyperparams(pairs: list[str]) -> dict[str, Any]:
+    """KEY=VALUE strings -> dict, values parsed as JSON when they can be (numbers, true, null)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise TrainingError(f"--hyperparam needs KEY=VALUE, got {pair!r}")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value
+    return out
 
 
 def _es_trainer(args: argparse.Namespace, resume: c.PolicyArtifact | None) -> Any:
@@ -90,7 +116,8 @@ def _es_trainer(args: argparse.Namespace, resume: c.PolicyArtifact | None) -> An
         args.curriculum_start, args.curriculum_step, args.curriculum_every,
         min_steps=args.min_steps,
     )  # fmt: skip
-    config = ESConfig(args.ics, args.box_ics, curriculum, args.validate_every, workers=args.workers)
+    config = ESConfig(args.ics, args.box_ics, curriculum, args.validate_every,
+                      args.validation_ics, args.workers, args.init)  # fmt: skip
     return ESTrainer(strategy, kind, cfg, config, args.seed, *_resume_parts(resume, kind))
 
 
@@ -111,10 +138,11 @@ def _build(args: argparse.Namespace, resume: c.PolicyArtifact | None) -> Any:
         from .sb3 import SB3Trainer
 
         kind = "force" if args.algorithm.endswith("-force") else "index"
-        policy, _ = _resume_parts(resume, kind)
+        policy, resumed = _resume_parts(resume, kind)
         return SB3Trainer(
             args.algorithm, args.seed, n_envs=args.n_envs, init_policy=policy,
             tensorboard=None if args.no_tensorboard else _log_path(args, "_tb"),
+            hyperparams=_hyperparams(args.hyperparam), resumed=resumed,
         )  # fmt: skip
     from .csnn import CSNNTrainer
 
@@ -128,10 +156,12 @@ def _log_path(args: argparse.Namespace, suffix: str) -> Path:
     return directory / f"{args.out.stem}{suffix}"
 
 
-def _benchmark(path: Path, artifact: Any) -> dict[str, float]:
-    sched = artifact.scheduler()
-    s = c.summarize(c.rollout(c.benchmark_ics(), sched, plant=artifact.plant, gains=artifact.gains))
-    ref = c.rollout(c.REFERENCE_IC[None, :], sched, plant=artifact.plant, gains=artifact.gains)
+def _benchmark(saved: Any) -> dict[str, Any]:
+    """Figures on the 350-IC benchmark and the reference-trajectory schedule."""
+    sched = saved.scheduler() if isinstance(saved, c.PolicyArtifact) else saved
+    kw = {"plant": saved.plant, "gains": saved.gains}
+    s = c.summarize(c.rollout(c.benchmark_ics(), sched, **kw))
+    ref = c.rollout(c.REFERENCE_IC[None, :], sched, **kw)
     return {
         "fail_rate": float(s.fail_rate),
         "failures": int(s.failures),
@@ -153,10 +183,11 @@ def _main(argv: Sequence[str] | None) -> int:
     budget = _budget(args)
     resume = c.load_policy(args.resume) if args.resume else None
     trainer = _build(args, resume)
+    trainer.command = shlex.join(["csched-train", *(sys.argv[1:] if argv is None else argv)])
     log = TrainingLog(_log_path(args, ".train.csv"), _log_path(args, ".curve.png"))
     progress = ProgressBar(budget, trainer.score_key, disable=args.no_progress)
     trainer.learn(budget, [log, progress])
-    artifact = trainer.save(args.out)
+    saved = trainer.save(args.out)
     summary: dict[str, Any] = {
         "algorithm": args.algorithm,
         "out": str(args.out),
@@ -165,7 +196,7 @@ def _main(argv: Sequence[str] | None) -> int:
         **{k: v for k, v in trainer.trainer_info().items() if k != "config"},
     }
     if not args.no_eval:
-        summary["benchmark"] = _benchmark(args.out, artifact)
+        summary["benchmark"] = _benchmark(saved)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

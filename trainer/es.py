@@ -117,6 +117,7 @@ class ESTrainer:
         self.keeper = BestKeeper()
         self._gen_best: np.ndarray | None = None
         self.stop_reasons: dict[str, str] = {}
+        self.command = ""
         self.history: list[dict[str, Any]] = []
 
     # --- one generation -------------------------------------------------------------------
@@ -236,6 +237,7 @@ class ESTrainer:
             "elapsed_s": round(self.elapsed_s, 2),
             "difficulty": self.difficulty(),
             "stop_reasons": dict(self.stop_reasons),
+            "command": self.command,
         }
         if self.keeper.best:
             info["selected"] = self.keeper.summary()

@@ -87,7 +87,11 @@ class _Bridge(BaseCallback):
         super().__init__()
         self.trainer, self.budget, self.cb = trainer, budget, callback
         self.t0 = time.perf_counter()
-        self.next_record = trainer.record_every
+        self.every = trainer.record_every or (
+            max(1, min(10_000, budget.timesteps // 50)) if budget.timesteps else 10_000
+        )
+        self.next_record = self.every
+        self.last_record = 0
         self.returns: list[float] = []
         self.lengths: list[int] = []
         self.successes: list[bool] = []
@@ -108,8 +112,8 @@ class _Bridge(BaseCallback):
         elapsed = time.perf_counter() - self.t0
         tr.timesteps = tr.timesteps0 + int(self.num_timesteps)
         if self.num_timesteps >= self.next_record:
-            self.next_record += tr.record_every
-            if self.cb.on_update(tr, self._record(elapsed)) is False:
+            self.next_record += self.every
+            if self.emit() is False:
                 self.stop = {"callback": "a callback returned False"}
                 return False
         reasons = self.budget.reasons(elapsed, 0, int(self.num_timesteps))
@@ -117,6 +121,11 @@ class _Bridge(BaseCallback):
             self.stop = reasons
             return False
         return True
+
+    def emit(self) -> bool:
+        """Send one record to our callbacks; returns what they said."""
+        self.last_record = int(self.num_timesteps)
+        return self.cb.on_update(self.trainer, self._record(time.perf_counter() - self.t0))
 
     def _record(self, elapsed: float) -> dict[str, Any]:
         tr = self.trainer
@@ -156,7 +165,7 @@ class SB3Trainer:
         tensorboard: str | Path | None = None,
         hyperparams: dict[str, Any] | None = None,
         curriculum: SuccessCurriculum | None = None,
-        record_every: int = 10_000,
+        record_every: int | None = None,
         validate_every: int = 10,
         resumed: dict[str, Any] | None = None,
     ) -> None:
@@ -170,7 +179,8 @@ class SB3Trainer:
         if n_envs is not None:
             self.hyperparams["n_envs"] = int(n_envs)
         self.curriculum = curriculum or SuccessCurriculum()
-        self.record_every = int(record_every)
+        self.record_every = record_every
+        """Timesteps between log records (None: about 50 per timestep budget, at most 10k)."""
         self.validate_every = int(validate_every)
         self.tensorboard = str(tensorboard) if tensorboard else None
         self.init_policy = init_policy
@@ -182,6 +192,7 @@ class SB3Trainer:
         self.timesteps0 = self.timesteps = int(resumed.get("timesteps", 0))
         self.elapsed0 = self.elapsed_s = float(resumed.get("elapsed_s", 0.0))
         self.stop_reasons: dict[str, str] = {}
+        self.command = ""
         self.model: BaseAlgorithm | None = None
         self.policy = c.SchedulerPolicy(n_out=3 if self.action_kind == "index" else 1)
 
@@ -237,6 +248,8 @@ class SB3Trainer:
             self.stop_reasons = {"interrupted": "Ctrl-C"}
         finally:
             self.elapsed_s = self.elapsed0 + time.perf_counter() - t0
+            if bridge.num_timesteps > bridge.last_record:
+                bridge.emit()
             cb.on_end(self)
         self.validate_current()
         self.policy = self.keeper.best["payload"] if self.keeper.best else self.policy
@@ -268,6 +281,7 @@ class SB3Trainer:
             "elapsed_s": round(self.elapsed_s, 2),
             "difficulty": self.curriculum.difficulty,
             "stop_reasons": dict(self.stop_reasons),
+            "command": self.command,
             "selected": self.keeper.summary(),
         }
         if self.action_kind == "force":

@@ -1,0 +1,281 @@
+"""The CSNN baseline (SPEC §7, refs [13, 14]): one cost-to-go net per controller, trained on random
+trajectories of that controller; the switch rule picks the controller with the lowest prediction.
+
+Saved as its own format `"format": "csched-csnn"` (a plain dict, torch.save, read back only with
+weights_only=True) because it is three regressors, not one scheduler MLP; `load_csnn` reads it."""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import io
+import pickle
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+import csched as c
+from csched.errors import PolicyFileError
+from csched.initial import RADIUS_SCALE
+from csched.iofiles import atomic_write_bytes
+from csched.params import params_from_dict, params_to_dict
+
+from .budget import Budget
+from .callbacks import Callback, as_callback
+from .errors import TrainingError
+from .validation import BestKeeper, validation_ics
+
+FORMAT_NAME = "csched-csnn"
+FORMAT_VERSION = 1
+COST_DIAG = (1.0, 1.0, 5.0, 1.0)
+
+
+class CostToGoNet(nn.Module):
+    """4 -> 128 tanh -> 128 tanh -> 1 plus a linear skip; inputs scaled by the radius scale."""
+
+    def __init__(self, hidden: int = 128) -> None:
+        super().__init__()
+        self.register_buffer("scale", torch.tensor(RADIUS_SCALE, dtype=torch.float32))
+        self.body = nn.Sequential(
+            nn.Linear(4, hidden),
+            nn.Tanh(),
+            nn.Linear(hidden, hidden),
+            nn.Tanh(),
+            nn.Linear(hidden, 1),
+        )
+        self.skip = nn.Linear(4, 1)
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        z = states / self.scale
+        return (self.body(z) + self.skip(z))[:, 0]
+
+
+class CSNNScheduler:
+    """Index scheduler: argmin over the three predicted costs-to-go (ties: lowest index)."""
+
+    action_kind = "index"
+
+    def __init__(self, nets: list[CostToGoNet], name: str = "csnn", plant=c.DEFAULT_PLANT,
+                 gains=c.DEFAULT_GAINS) -> None:  # fmt: skip
+        if len(nets) != len(c.CONTROLLERS):
+            raise TrainingError(f"CSNN needs {len(c.CONTROLLERS)} nets, got {len(nets)}")
+        self.nets = [n.eval() for n in nets]
+        self.name = name
+        self.plant, self.gains = plant, gains
+
+    @torch.no_grad()
+    def costs(self, states: np.ndarray) -> np.ndarray:
+        """(N, 3) predicted discounted costs for SM, VF, LQR."""
+        x = torch.as_tensor(c.as_states(states), dtype=torch.float32)
+        return torch.stack([net(x) for net in self.nets], dim=1).double().numpy()
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        return np.argmin(self.costs(states), axis=1)
+
+
+def discounted_costs(traj: c.Trajectory, delta: float) -> np.ndarray:
+    """(N, K+1) cost-to-go G_k = q_k + delta G_{k+1}, q = s^T diag(1,1,5,1) s (frozen after fail)."""
+    q = (traj.states**2) @ np.asarray(COST_DIAG)
+    g = np.empty_like(q)
+    g[:, -1] = q[:, -1] / (1.0 - delta)  # the tail as if the last state persisted
+    for k in range(q.shape[1] - 2, -1, -1):
+        g[:, k] = q[:, k] + delta * g[:, k + 1]
+    return g
+
+
+def make_dataset(
+    index: int, trajectories: int, rng: np.random.Generator, delta: float = 0.5,
+    samples_per_trajectory: int = 20, steps: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """States and cost-to-go targets from `trajectories` random episodes of controller `index`."""
+    ics = c.radius_ics(trajectories, 1.0, rng)
+    traj = c.rollout(ics, c.ConstantScheduler(index), steps=steps)
+    g = discounted_costs(traj, delta)
+    k = rng.integers(0, traj.states.shape[1] - 1, (trajectories, samples_per_trajectory))
+    rows = np.repeat(np.arange(trajectories), samples_per_trajectory)
+    return traj.states[rows, k.ravel()], g[rows, k.ravel()]
+
+
+class CSNNTrainer:
+    """Dataset per controller, then epochs of Adam on log(1 + cost); one record per epoch."""
+
+    x_key = "epoch"
+    score_key = "loss"
+    curve_keys = ("loss", "val_fail_rate")
+    log_fields = ("epoch", "elapsed_s", "loss", "loss_sm", "loss_vf", "loss_lqr", "val_fail_rate",
+                  "val_cost", "difficulty")  # fmt: skip
+
+    def __init__(self, seed: int = 0, trajectories: int = 5000, delta: float = 0.5,
+                 steps: int | None = None, validate_every: int = 5) -> None:  # fmt: skip
+        if trajectories < 1 or not 0 < delta < 1:
+            raise TrainingError("csnn needs trajectories >= 1 and 0 < delta < 1")
+        self.algorithm = "csnn"
+        self.seed, self.trajectories, self.delta, self.steps = int(seed), trajectories, delta, steps
+        self.validate_every = validate_every
+        torch.manual_seed(self.seed)
+        self.nets = [CostToGoNet() for _ in c.CONTROLLERS]
+        self.epoch = 0
+        self.elapsed_s = 0.0
+        self.stop_reasons: dict[str, str] = {}
+        self.command = ""
+        self.keeper = BestKeeper()
+        self.validation_set = validation_ics(100)
+        self.data: list[tuple[torch.Tensor, torch.Tensor]] | None = None
+
+    def _dataset(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        rng = np.random.default_rng(self.seed)
+        out = []
+        for i in range(len(c.CONTROLLERS)):
+            x, g = make_dataset(i, self.trajectories, rng, self.delta, steps=self.steps)
+            out.append((torch.as_tensor(x, dtype=torch.float32),
+                        torch.as_tensor(np.log1p(g), dtype=torch.float32)))  # fmt: skip
+        return out
+
+    def learn(self, budget: Budget, callback: Callback | Any = None) -> CSNNTrainer:
+        """Generate the data once, then train (budget generations = epochs, or seconds)."""
+        cb = as_callback(callback)
+        torch.set_num_threads(1)
+        t0 = time.perf_counter()
+        cb.on_start(self)
+        gen = torch.Generator().manual_seed(self.seed)
+        try:
+            if self.data is None:
+                self.data = self._dataset()
+            opts = [torch.optim.Adam(n.parameters(), lr=1e-3) for n in self.nets]
+            epoch0 = self.epoch
+            while not (reasons := budget.reasons(time.perf_counter() - t0, self.epoch - epoch0)):
+                losses = [self._epoch(n, o, d, gen) for n, o, d in zip(self.nets, opts, self.data,
+                                                                       strict=True)]  # fmt: skip
+                self.epoch += 1
+                rec: dict[str, Any] = {
+                    "epoch": self.epoch, "elapsed_s": self.elapsed_s + time.perf_counter() - t0,
+                    "loss": float(np.mean(losses)), "difficulty": 1.0,
+                    **{f"loss_{n.lower()}": v for n, v in zip(c.CONTROLLERS, losses, strict=True)},
+                }  # fmt: skip
+                if self.validate_every and self.epoch % self.validate_every == 0:
+                    rec.update(self._validate())
+                if cb.on_update(self, rec) is False:
+                    reasons = {"callback": "a callback returned False"}
+                    break
+            self.stop_reasons = reasons
+        except KeyboardInterrupt:
+            self.stop_reasons = {"interrupted": "Ctrl-C"}
+        finally:
+            self.elapsed_s += time.perf_counter() - t0
+            cb.on_end(self)
+        if self.epoch:
+            self._validate()
+        if self.keeper.best:
+            for net, state in zip(self.nets, self.keeper.best["payload"], strict=True):
+                net.load_state_dict(state)
+        return self
+
+    @staticmethod
+    def _epoch(net: CostToGoNet, opt: torch.optim.Optimizer,
+               data: tuple[torch.Tensor, torch.Tensor], gen: torch.Generator) -> float:  # fmt: skip
+        x, y = data
+        perm = torch.randperm(len(x), generator=gen)
+        total = 0.0
+        net.train()
+        for start in range(0, len(x), 1024):
+            idx = perm[start : start + 1024]
+            opt.zero_grad()
+            loss = torch.mean((net(x[idx]) - y[idx]) ** 2)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        net.eval()
+        return total / len(x)
+
+    def scheduler(self) -> CSNNScheduler:
+        return CSNNScheduler(self.nets)
+
+    def _validate(self) -> dict[str, float]:
+        s = c.summarize(c.rollout(self.validation_set, self.scheduler()))
+        val = {"val_fail_rate": float(s.fail_rate), "val_cost": float(s.mean_cost)}
+        states = [{k: v.detach().clone() for k, v in n.state_dict().items()} for n in self.nets]
+        self.keeper.offer(states, val, epoch=self.epoch)
+        return val
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Indices for observations (N, 5) (the state is recovered from the observation map)."""
+        o = np.asarray(obs, dtype=np.float64)
+        p = c.DEFAULT_PLANT
+        states = np.stack((o[:, 0] * p.x_max, o[:, 1] * p.v_max, np.arctan2(o[:, 3], o[:, 2]),
+                           o[:, 4] * p.dtheta_max), axis=1)  # fmt: skip
+        return self.scheduler()(states)
+
+    def trainer_info(self) -> dict[str, Any]:
+        return {
+            "algorithm": "csnn", "seed": self.seed,
+            "config": {"trajectories": self.trajectories, "delta": self.delta,
+                       "steps": self.steps, "cost_diag": list(COST_DIAG), "hidden": 128},
+            "generations": self.epoch, "elapsed_s": round(self.elapsed_s, 2),
+            "stop_reasons": dict(self.stop_reasons),
+            "command": self.command, "selected": self.keeper.summary(),
+        }  # fmt: skip
+
+    def save(self, path: str | Path) -> CSNNScheduler:
+        """Write the csched-csnn file atomically; returns the scheduler as loaded back."""
+        data = {
+            "format": FORMAT_NAME, "version": FORMAT_VERSION,
+            "controllers": list(c.CONTROLLERS),
+            "nets": [{k: v.detach().clone() for k, v in n.state_dict().items()} for n in self.nets],
+            "architecture": {"n_in": 4, "hidden": 128, "activation": "tanh", "skip": True},
+            "plant": params_to_dict(c.DEFAULT_PLANT), "gains": params_to_dict(c.DEFAULT_GAINS),
+            "trainer": self.trainer_info(),
+            "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        }  # fmt: skip
+        buf = io.BytesIO()
+        torch.save(data, buf)
+        atomic_write_bytes(path, buf.getvalue())
+        return load_csnn(path)
+
+
+def load_csnn(path: str | Path) -> CSNNScheduler:
+    """Read a csched-csnn file (weights_only=True); any defect is a PolicyFileError naming it."""
+    path = Path(path)
+    try:
+        blob = path.read_bytes()
+    except OSError as exc:
+        raise PolicyFileError(path, f"cannot read ({exc.strerror or exc})") from None
+    try:
+        raw = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise PolicyFileError(path, "refused: it holds Python objects beyond plain data") from None
+    except Exception:
+        raise PolicyFileError(path, "not a readable torch file") from None
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT_NAME:
+        fmt = raw.get("format") if isinstance(raw, dict) else None
+        raise PolicyFileError(path, f"not a CSNN file (format {fmt!r}, expected {FORMAT_NAME!r})")
+    if not isinstance(raw.get("version"), int) or raw["version"] > FORMAT_VERSION:
+        raise PolicyFileError(path, f"unsupported CSNN format version {raw.get('version')!r}")
+    if list(raw.get("controllers", [])) != list(c.CONTROLLERS):
+        raise PolicyFileError(path, f"controller order {raw.get('controllers')} is not ours")
+    states = raw.get("nets")
+    if not isinstance(states, list) or len(states) != len(c.CONTROLLERS):
+        raise PolicyFileError(path, "needs one cost-to-go net per controller")
+    nets = []
+    for i, state in enumerate(states):
+        net = CostToGoNet(int(raw.get("architecture", {}).get("hidden", 128)))
+        try:
+            net.load_state_dict(state, strict=True)
+        except (RuntimeError, TypeError, AttributeError) as exc:
+            raise PolicyFileError(path, f"net {i} does not match the architecture: "
+                                        f"{str(exc).splitlines()[0]}") from None  # fmt: skip
+        if not all(bool(torch.isfinite(t).all()) for t in net.state_dict().values()):
+            raise PolicyFileError(path, f"net {i} has NaN or inf weights")
+        nets.append(net)
+    try:
+        plant = params_from_dict(c.PlantParams, raw.get("plant", {}))
+        gains = params_from_dict(c.ControllerGains, raw.get("gains", {}))
+    except (c.ConfigError, TypeError) as exc:
+        raise PolicyFileError(path, str(exc)) from None
+    sched = CSNNScheduler(nets, path.stem, plant, gains)
+    sched.trainer = dict(raw.get("trainer", {}))
+    sched.sha256 = hashlib.sha256(blob).hexdigest()
+    return sched
