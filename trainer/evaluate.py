@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 import re
@@ -164,7 +165,8 @@ def evaluate(
     timing: bool = True,
     progress: bool = True,
 ) -> list[EvalResult]:
-    """Roll out every scheduler on the same ICs (and the same perturbations) and summarise each."""
+    """Roll out every scheduler on the same ICs (and the same perturbations) and summarise each
+    with `cost` and with its authors' variant (T = 0.001)."""
     ics = c.as_states(ics)
     results = []
     bar = tqdm(
@@ -176,7 +178,7 @@ def evaluate(
             EvalResult(
                 scheduler=sched.name,
                 summary=c.summarize(traj, cost),
-                authors=c.summarize(traj, AUTHORS_COST),
+                authors=c.summarize(traj, dataclasses.replace(cost, T=AUTHORS_COST.T)),
                 eval_us_per_call=eval_time_us(sched, ics) if timing else math.nan,
                 ics=ics,
                 trajectory=traj,
