@@ -98,7 +98,7 @@ def export_policy(
         summary = None
         if run_verify:
             bar.set_description("compile C")
-            c_float = CPolicy(build_shared(float_header, p), p)
+            c_float = CPolicy(build_shared(float_header, p), p) if want_c else None
             c_int8 = CPolicy(build_shared(header, p), p) if header else None
             bar.update()
             bar.set_description("parity + Cortex-M4F" if target else "parity")

@@ -59,6 +59,23 @@ def test_no_verify_writes_without_a_table(force_policy_file, tmp_path, capsys):
     assert capsys.readouterr().out == ""
 
 
+def test_onnx_only_needs_no_c_compiler(policy_file, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    out = tmp_path / "out"
+    assert main([str(policy_file), "--to", "onnx", "-o", str(out), "--states", "1000"]) == 0
+    text = capsys.readouterr().out
+    assert "onnxruntime (state)" in text and "C (gcc" not in text and "PASSED" in text
+
+
+def test_missing_compiler_is_one_line(policy_file, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    monkeypatch.setenv("CSCHED_EXPORT_CACHE", str(tmp_path / "cache"))
+    assert main([str(policy_file), "--to", "c", "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'gcc' not found" in err[0]
+    assert _files(tmp_path / "out") == []
+
+
 def test_failed_verification_exits_1_and_writes_nothing(policy_file, tmp_path, capsys, monkeypatch):
     """A generator bug (here: the header of another policy) is caught and nothing is written."""
     import csched.export.pipeline as pipeline
