@@ -44,7 +44,8 @@ def _layer_arrays(p: str, k: int, layer: Dense) -> str:
     return w + "\n" + c_array("static const float", f"{p}_B{k}", layer.bias)
 
 
-def _dense_helpers(p: str, int8: bool, activation: str) -> str:
+def _dense_helpers(p: str, int8: bool, activation: str, hidden: bool = True) -> str:
+    """The dense-layer helper, and the activation helper when there are hidden layers."""
     act = "x[i] = x[i] > 0.0f ? x[i] : 0.0f;" if activation == "relu" else "x[i] = tanhf(x[i]);"
     if int8:
         dense = f"""/* out = (sum_i q[i][o] * in[i]) * s[o] + b[o]; int8 weights, float accumulate. */
@@ -83,6 +84,8 @@ static inline void {p}__dense(const float *w, const float *b, const float *in, f
         }}
     }}
 }}"""
+    if not hidden:
+        return dense
     return f"""{dense}
 
 /* Hidden-layer activation ({activation}), in place. */
@@ -298,7 +301,7 @@ extern "C" {{
 
 {arrays}
 
-{_dense_helpers(p, int8, artifact.policy.activation)}
+{_dense_helpers(p, int8, artifact.policy.activation, len(layers) > 1)}
 
 /**
  * The observation map: [x/x_max, dx/v_max, cos theta, sin theta, dtheta/dtheta_max].

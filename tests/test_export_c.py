@@ -294,6 +294,22 @@ def test_verify_catches_a_header_from_another_policy(built, tmp_path):
     assert "FAIL" in summary.table()
 
 
+@pytest.mark.parametrize(("hidden", "activation"), [((), "relu"), ((32, 16, 8), "tanh")])
+def test_other_architectures_export_and_match(tmp_path, hidden, activation):
+    art = _artifact(5, hidden=hidden, activation=activation)
+    header = write_c_header(art, tmp_path, "arch")
+    (tmp_path / "t.c").write_text(
+        '#include "arch.h"\nint main(void) { float s[4] = {0}; '
+        "float u; return arch_step(s, &u); }\n"
+    )
+    cmd = ["gcc", "-std=c99", *STRICT, "t.c", "-o", "t", "-lm"]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[:1000]
+    assert ("arch__activate" in header.read_text()) == bool(hidden)
+    cp = CPolicy(build_shared(header, "arch"), "arch")
+    assert verify(art, cp, n_states=1000).passed
+
+
 def test_small_logits_keep_the_absolute_limits(built, states):
     arts, _, _, _ = built
     assert (output_scale(arts["index"], c.observe(states)) == 1.0).all()
