@@ -31,7 +31,7 @@ from csched.errors import ConfigError, OperationError
 from csched.iofiles import atomic_write_text
 from csched.params import params_to_dict
 from csched.runtime import as_artifact, percentiles_us
-from csched.runtime.bus import BusConfig, loopback_only
+from csched.runtime.bus import BusConfig, has_vcan, loopback_only, options_without_vcan
 
 from .compare import EpisodeComparison, agreement_summary, compare_episode
 from .netns import loopback_namespace
@@ -262,6 +262,8 @@ def _processes(report: SilReport, config: NodeConfig, timeout_s: float) -> Itera
         prefix: list[str] = []
         if opts.netns:
             prefix = stack.enter_context(loopback_namespace())
+        elif opts.bus.interface == "socketcan" and not has_vcan(opts.bus.channel):
+            raise ConfigError(options_without_vcan())
         elif opts.bus.interface == "udp_multicast" and not loopback_only():
             raise ConfigError(
                 "udp_multicast needs --netns (a loopback-only namespace; root), or use "

@@ -53,22 +53,14 @@ def loopback_only() -> bool:
 
 
 def options_without_vcan() -> str:
-    """What a host without vcan can still run, for error messages."""
+    """One line naming what a host without vcan can still run (for errors and notes)."""
     root = hasattr(os, "geteuid") and os.geteuid() == 0
-    lines = [
-        f"SocketCAN interface {VCAN} is absent (create it with scripts/setup-vcan.sh as root, "
-        "where the kernel has the vcan module)",
-        "  --interface virtual: both nodes in one process, no root needed",
-    ]
-    if root:
-        lines.append(
-            "  --interface udp_multicast --netns: separate processes in a private namespace"
-        )
-    else:
-        lines.append(
-            "  --interface udp_multicast --netns needs root (it creates a loopback-only namespace)"
-        )
-    return "\n".join(lines)
+    netns = "--interface udp_multicast --netns (separate processes in a private namespace)"
+    return (
+        f"SocketCAN interface {VCAN} is absent (scripts/setup-vcan.sh creates it as root where the "
+        "kernel has the vcan module); remaining options: --interface virtual (both nodes in one "
+        f"process, no root)" + (f", {netns}" if root else f"; {netns} needs root")
+    )
 
 
 def default_config(root: bool | None = None) -> BusConfig:

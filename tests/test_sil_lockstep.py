@@ -14,7 +14,7 @@ import pytest
 import csched as c
 from csched.firmware_sim import FirmwareConfig, SilOptions, run_sil
 from csched.firmware_sim.compare import logits
-from csched.firmware_sim.netns import namespace_exists
+from csched.firmware_sim.netns import check_netns_possible, loopback_namespace, namespace_exists
 from csched.frames import QuantisedScheduler, state_signals
 from csched.runtime.bus import has_vcan, make_config
 
@@ -143,6 +143,28 @@ def test_udp_multicast_is_refused_outside_a_namespace(policy_file):
         open_bus(make_config("udp_multicast"), (0x100,))
     with pytest.raises(c.ConfigError, match="--netns"):
         run_sil(policy_file, c.benchmark_ics(1), SilOptions(make_config("udp_multicast")))
+
+
+@needs_netns
+def test_the_namespace_is_removed_even_when_the_run_fails():
+    name = f"csched-test-{os.getpid()}"
+    with pytest.raises(RuntimeError), loopback_namespace(name) as prefix:
+        assert prefix == ["ip", "netns", "exec", name] and namespace_exists(name)
+        raise RuntimeError("boom")
+    assert not namespace_exists(name)
+
+
+def test_netns_without_root_says_what_remains(monkeypatch):
+    monkeypatch.setattr(os, "geteuid", lambda: 1000)
+    with pytest.raises(c.ConfigError, match=r"needs root.*--interface virtual"):
+        check_netns_possible()
+
+
+def test_socketcan_without_vcan_names_the_options(policy_file):
+    if has_vcan():
+        pytest.skip("optional: vcan0 exists on this host")
+    with pytest.raises(c.ConfigError, match="--interface virtual"):
+        run_sil(policy_file, c.benchmark_ics(1), SilOptions(make_config("socketcan")))
 
 
 def test_socketcan_on_vcan0(policy_file):
