@@ -218,10 +218,10 @@ class FixedStepLoop:
                 break
             nxt = min(max(k + 1, (clock.now_ns() - t0) // period), n_ticks)
             skipped_before = nxt - k - 1
-            for j in range(k + 1, nxt):
-                if apply is not None:
-                    apply(j, None, None)
             skipped += skipped_before
+            if apply is not None and any(apply(j, None, None) is False for j in range(k + 1, nxt)):
+                reason = "stopped by apply"
+                break
             faults += self._enters_fault(run, run + skipped_before)
             run += skipped_before
             if self.stop_on_fault and run >= self.max_misses:

@@ -152,6 +152,16 @@ def test_apply_returning_false_stops_the_loop():
     assert len(res.records) == 5 and res.stop_reason == "stopped by apply"
 
 
+def test_apply_can_stop_the_loop_on_a_skipped_release():
+    clock = FakeClock()
+    res = FixedStepLoop(clock=clock, max_misses=9).run(
+        scripted(clock, lambda k: 25 * MS if k == 1 else 10 * US),
+        lambda k, out, rec: out is not None,
+        ticks=10,
+    )
+    assert [r.tick for r in res.records] == [0, 1] and res.stop_reason == "stopped by apply"
+
+
 def test_duration_sets_the_number_of_releases():
     clock = FakeClock()
     loop = FixedStepLoop(0.005, clock=clock)
