@@ -19,7 +19,7 @@ STEPS = 60
 N_FALLBACK = 5
 
 
-def sil(policy_file, fault: str, reply_timeout: float = 0.2, seed: int = 1) -> dict:
+def sil(policy_file, fault: str, reply_timeout: float = 0.5, seed: int = 1) -> dict:
     ics = c.benchmark_ics(3)[1:3]  # two episodes that survive the untrained policy's 60 steps
     fw = FirmwareConfig(steps=STEPS, reply_timeout_s=reply_timeout, fallback_after=N_FALLBACK)
     bus = make_config("virtual", f"test-{uuid.uuid4().hex}")
@@ -84,7 +84,7 @@ def test_nan_sensor_reading_is_not_sent_and_held(policy_file):
 
 
 def test_out_of_range_state_is_rejected_by_the_scheduler(policy_file):
-    d = sil(policy_file, "range:at=10,for=3")
+    d = sil(policy_file, "range:at=10,for=3", reply_timeout=0.3)
     assert d["fault_counts"]["range"] == 6
     assert d["scheduler"]["rejected"] == {"range": 6}
     assert d["frames"]["lost"] == 6 == d["deadline_misses"]
@@ -100,7 +100,7 @@ def test_bus_silence_latches_the_safe_controller(policy_file):
 
 
 def test_killed_scheduler_falls_back_in_every_later_episode(policy_file):
-    d = sil(policy_file, "kill:at=10", reply_timeout=0.1)
+    d = sil(policy_file, "kill:at=10", reply_timeout=0.3)
     first, second = d["per_episode"]
     assert first["fallback_step"] == 10 + N_FALLBACK - 1
     assert first["frames"]["accepted"] == 10

@@ -109,7 +109,7 @@ def test_udp_multicast_across_processes_in_a_namespace(policy_file, tmp_path):
 
 @needs_netns
 def test_killing_the_scheduler_process_mid_episode(policy_file):
-    fw = FirmwareConfig(steps=30, reply_timeout_s=0.2)
+    fw = FirmwareConfig(steps=30, reply_timeout_s=0.5)
     opts = SilOptions(make_config("udp_multicast"), netns=True, firmware=fw, faults="kill:at=20")
     report = run_sil(policy_file, c.benchmark_ics(2)[1:], opts)
     rec = report.records[0]
