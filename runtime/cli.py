@@ -76,24 +76,28 @@ def _report(res: ClosedLoopResult, backend: str, args: argparse.Namespace) -> di
         "partial_episode_steps": res.sim.partial_steps,
     }
     out["fallback_ticks"] = res.fallback_ticks
-    out["fault_ticks"] = [r.tick for r in res.loop.records if r.fault]
+    out["fault_ticks"] = res.loop.fault_ticks
     out["stop_reason"] = res.loop.stop_reason
     out["realtime"] = res.loop.realtime
     out["policy"] = str(args.policy)
     if args.inject_every is not None:
         stalled = injected_ticks(len(res.loop.records) + res.loop.skipped, args.inject_every)
-        late = {r.tick: r.lateness_ns for r in res.loop.records}
+        position = {r.tick: i for i, r in enumerate(res.loop.records)}
+        after = [
+            [
+                res.loop.records[position[k] + n].lateness_ns
+                for k in stalled
+                if k in position and position[k] + n < len(res.loop.records)
+            ]
+            for n in (1, 2)
+        ]
         out["inject"] = {
             "delay_ms": args.inject_delay_ms,
             "every": args.inject_every,
             "ticks": len(stalled),
             "fallback_exactly_on_injected": res.fallback_ticks == stalled,
-            "next_tick_lateness_us": percentiles_us(
-                [late[k + 1] for k in stalled if k + 1 in late]
-            ),
-            "second_tick_lateness_us": percentiles_us(
-                [late[k + 2] for k in stalled if k + 2 in late]
-            ),
+            "next_tick_lateness_us": percentiles_us(after[0]),
+            "second_tick_lateness_us": percentiles_us(after[1]),
         }
     return out
 
@@ -121,9 +125,8 @@ def _print_outcome(res: ClosedLoopResult, out: dict) -> None:
         )
         nxt, second = inj["next_tick_lateness_us"], inj["second_tick_lateness_us"]
         print(
-            f"         lateness after a stall: next tick p50 {nxt['p50']:.0f} µs, "
-            f"the one after p50 {second['p50']:.1f} / max {second['max']:.1f} µs "
-            "(back on t0 + k·T)"
+            f"         lateness of the next tick run after a stall p50 {nxt['p50']:.0f} µs, "
+            f"of the one after that p50 {second['p50']:.1f} / max {second['max']:.1f} µs"
         )
     print("realtime " + "; ".join(f"{k}: {v}" for k, v in res.loop.realtime.items()))
     print(f"stopped  {res.loop.stop_reason}")

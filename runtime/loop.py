@@ -78,16 +78,22 @@ class TickRecord:
 
 @dataclass
 class LoopResult:
-    """Every executed tick plus the counters; `stats()` summarises them."""
+    """Every executed tick plus the counters; `stats()` summarises them. `fault_ticks` are the
+    ticks whose miss (or overrun into skipped releases) raised a fault."""
 
     records: list[TickRecord]
     period_ns: int
     budget_ns: int
     t0_ns: int
     skipped: int
-    faults: int
+    fault_ticks: list[int]
     stop_reason: str
     realtime: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def faults(self) -> int:
+        """How many times a run of K missed periods raised a fault."""
+        return len(self.fault_ticks)
 
     def ticks_csv(self) -> str:
         """One row per executed tick, times in ns from t0 (release = tick * period exactly)."""
@@ -162,9 +168,9 @@ class FixedStepLoop:
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.realtime = realtime if realtime is not None else RealtimeOptions()
 
-    def _enters_fault(self, run_before: int, run_after: int) -> int:
-        """1 when a run of missed periods reaches K with this update, else 0."""
-        return int(run_before < self.max_misses <= run_after)
+    def _enters_fault(self, run_before: int, run_after: int) -> bool:
+        """True when a run of missed periods reaches K with this update."""
+        return run_before < self.max_misses <= run_after
 
     def ticks_for(self, duration_s: float) -> int:
         """How many releases fall in `duration_s`."""
@@ -194,7 +200,8 @@ class FixedStepLoop:
         records: list[TickRecord] = []
         t0 = clock.now_ns() + period
         last_output = self.initial_index
-        run = skipped = faults = skipped_before = 0
+        run = skipped = skipped_before = 0
+        fault_ticks: list[int] = []
         reason = "completed"
         k = 0
         while k < n_ticks:
@@ -203,7 +210,8 @@ class FixedStepLoop:
             selected = int(step(k))
             end = clock.now_ns()
             met = end - release <= self.budget_ns
-            faults += self._enters_fault(run, 0 if met else run + 1)
+            if self._enters_fault(run, 0 if met else run + 1):
+                fault_ticks.append(k)
             run = 0 if met else run + 1
             fallback = last_output if self.fallback is None else self.fallback
             output = selected if met else fallback
@@ -222,10 +230,11 @@ class FixedStepLoop:
             if apply is not None and any(apply(j, None, None) is False for j in range(k + 1, nxt)):
                 reason = "stopped by apply"
                 break
-            faults += self._enters_fault(run, run + skipped_before)
+            if self._enters_fault(run, run + skipped_before):
+                fault_ticks.append(k)
             run += skipped_before
             if self.stop_on_fault and run >= self.max_misses:
                 reason = "fault"
                 break
             k = nxt
-        return LoopResult(records, period, self.budget_ns, t0, skipped, faults, reason)
+        return LoopResult(records, period, self.budget_ns, t0, skipped, fault_ticks, reason)

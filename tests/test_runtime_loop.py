@@ -126,7 +126,7 @@ def test_k_consecutive_misses_raise_one_fault_and_a_met_deadline_clears_it():
     miss = {2, 3, 4, 5, 8, 9, 12, 13, 14}
     res = loop.run(scripted(clock, lambda k: 2 * MS if k in miss else 10 * US), ticks=16)
     assert [r.tick for r in res.records if r.fault] == [4, 5, 14]
-    assert res.faults == 2
+    assert res.faults == 2 and res.fault_ticks == [4, 14]
 
 
 def test_k_equal_one_makes_every_miss_a_fault():
@@ -140,8 +140,16 @@ def test_skipped_periods_count_towards_the_k_rule():
     clock = FakeClock()
     loop = FixedStepLoop(0.01, clock=clock, max_misses=3, stop_on_fault=True)
     res = loop.run(scripted(clock, lambda k: 35 * MS if k == 1 else 10 * US), ticks=10)
-    assert res.skipped == 2 and res.faults == 1
+    assert res.skipped == 2 and res.faults == 1 and res.fault_ticks == [1]
     assert res.stop_reason == "fault" and [r.tick for r in res.records] == [0, 1]
+
+
+def test_an_overrun_into_skipped_releases_raises_a_fault_the_next_tick_clears():
+    clock = FakeClock()
+    loop = FixedStepLoop(0.01, clock=clock, max_misses=2)
+    res = loop.run(scripted(clock, lambda k: 25 * MS if k % 50 == 49 else 10 * US), ticks=200)
+    assert res.fault_ticks == [49, 99, 149] and res.skipped == 3  # tick 199: nothing left to skip
+    assert not any(r.fault for r in res.records)  # the tick after each skip met its deadline
 
 
 def test_apply_returning_false_stops_the_loop():
