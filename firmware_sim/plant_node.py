@@ -207,11 +207,9 @@ class PlantNode:
                 msg = self.bus.recv(timeout=remaining)
             except can.CanError:
                 msg = None
-            if msg is None or msg.arbitration_id != INDEX_ID:
-                if msg is None:
-                    return None
-                continue
-            if self.faults.silent:
+            if msg is None:
+                return None
+            if msg.arbitration_id != INDEX_ID or self.faults.silent:
                 continue
             passed = self.faults.received(msg)
             if passed is not None:
@@ -276,6 +274,7 @@ class PlantNode:
         except InputError:
             rec.invalid_states += 1
             payload = None
+        self._sensor_fault = payload is None
         if payload is not None:
             self.answered[self.counter] = False
             t_send = self.sent_ns[self.counter] = self.clock.now_ns()
@@ -303,7 +302,7 @@ class PlantNode:
             counter=self.counter,
             fallback=rec.fallback_step is not None,
             holding=holding,
-            sensor_fault=rec.invalid_states > 0,
+            sensor_fault=self._sensor_fault,
             active_index=index,
             consecutive_misses=self._misses_in_row,
             misses=rec.misses,
@@ -330,6 +329,7 @@ class PlantNode:
         rec = EpisodeRecord(episode, [float(v) for v in ic], states=[[float(v) for v in ic]])
         self._last_index = self.config.safe_index
         self._misses_in_row = 0
+        self._sensor_fault = False
         if c.failed(ic[None, :], self.plant)[0]:
             rec.failed = True
             return rec

@@ -11,7 +11,14 @@ import pytest
 
 import csched as c
 from csched import frames as f
-from csched.firmware_sim import FirmwareConfig, PlantNode, SilOptions, parse_faults, run_sil
+from csched.firmware_sim import (
+    FaultInjector,
+    FirmwareConfig,
+    PlantNode,
+    SilOptions,
+    parse_faults,
+    run_sil,
+)
 from csched.runtime.bus import frame, make_config, open_bus
 from csched.runtime.can_node import SchedulerNode
 
@@ -199,3 +206,39 @@ def test_scheduler_node_counts_backend_errors_and_bad_states():
     assert dict(node.stats.rejected) == {"crc": 1, "range": 1} and node.stats.received == 2
     node.handle(frame(f.STATE_ID, f.encode_state(5, np.zeros(4))))
     assert node.stats.answered == 1 and f.decode_index(bytes(sent[-1].data))[:2] == (5, 2)
+
+
+def test_status_heartbeat_carries_the_firmware_flags():
+    class Lqr:
+        name = "lqr"
+
+        def select(self, state):
+            return c.LQR
+
+    cfg = make_config("virtual", f"test-{uuid.uuid4().hex}")
+    sched_bus, plant_bus = open_bus(cfg, (f.STATE_ID,)), open_bus(cfg, (f.INDEX_ID,))
+    monitor = open_bus(cfg, (f.STATUS_ID,))
+    stop = threading.Event()
+    node = SchedulerNode(sched_bus, Lqr())
+    thread = threading.Thread(target=node.serve, args=(stop,), daemon=True)
+    thread.start()
+    faults = FaultInjector(parse_faults("nan:at=3,for=1;silence:at=6,for=10"))
+    try:
+        plant = PlantNode(plant_bus, FirmwareConfig(steps=12, reply_timeout_s=0.5), injector=faults)
+        rec = plant.run_episode(0, np.array([0.0, 0.0, 0.05, 0.0]))
+        statuses = []
+        while (msg := monitor.recv(timeout=0.2)) is not None:
+            statuses.append(f.decode_status(bytes(msg.data)))
+    finally:
+        stop.set()
+        thread.join(2)
+        for bus in (sched_bus, plant_bus, monitor):
+            bus.shutdown()
+    assert rec.sources == "aaahaa" + "hhhh" + "ff"
+    # silent periods send no STATUS either: steps 0..5 only
+    assert [s.sensor_fault for s in statuses] == [False, False, False, True, False, False]
+    assert [s.holding for s in statuses] == [False, False, False, True, False, False]
+    assert [s.active_index for s in statuses] == [c.LQR] * 6 and not any(
+        s.fallback for s in statuses
+    )
+    assert statuses[3].misses == 1 and statuses[3].consecutive_misses == 1
