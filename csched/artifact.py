@@ -137,7 +137,11 @@ def load_policy(path: str | Path) -> PolicyArtifact:
         raise PolicyFileError(path, f"cannot read ({exc.strerror})") from None
     try:
         raw = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:
+    except pickle.UnpicklingError as exc:
+        if "GLOBAL" not in str(exc):  # junk bytes also surface as UnpicklingError
+            raise PolicyFileError(
+                path, "not a readable torch file (corrupt or another format)"
+            ) from None
         raise PolicyFileError(
             path,
             "refused: it holds Python objects beyond tensors and plain data, and loading it "

@@ -64,6 +64,13 @@ def test_truncated_file(tmp_path, policy_file):
         c.load_policy(bad)
 
 
+def test_random_bytes(tmp_path):
+    bad = tmp_path / "junk.pt"
+    bad.write_bytes(np.random.default_rng(0).bytes(400))
+    with pytest.raises(c.PolicyFileError, match="not a readable torch file"):
+        c.load_policy(bad)
+
+
 def test_text_file(tmp_path):
     bad = tmp_path / "notes.pt"
     bad.write_text("hello")
