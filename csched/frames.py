@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
-from typing import Any, NamedTuple
+from typing import Any
 
 import cantools
 import numpy as np
@@ -72,8 +72,9 @@ def seal(frame_id: int, payload: bytes) -> bytes:
 @cache
 def database() -> cantools.database.can.Database:
     """The shipped DBC, loaded once with cantools in strict mode."""
-    text = resources.files("csched").joinpath("data/csched.dbc").read_text()
-    return cantools.database.load_string(text, database_format="dbc", strict=True)
+    db = cantools.database.can.Database(strict=True)
+    db.add_dbc_string(resources.files("csched").joinpath("data/csched.dbc").read_text())
+    return db
 
 
 def message(frame_id: int) -> Any:
@@ -154,7 +155,8 @@ def decode_state(data: bytes) -> tuple[int, np.ndarray]:
     return int(values["Counter"]), np.array([values[n] for n in STATE_SIGNALS], dtype=np.float64)
 
 
-class IndexFrame(NamedTuple):
+@dataclass(frozen=True)
+class IndexFrame:
     """A decoded INDEX frame."""
 
     counter: int
@@ -216,10 +218,16 @@ def encode_status(status: Status) -> bytes:
 def decode_status(data: bytes) -> Status:
     """A STATUS payload decoded and checked; FrameError otherwise."""
     v = _decode(STATUS_ID, data)
-    fields = {attr: int(v[name]) for name, attr in _STATUS_FIELDS.items()}
-    for flag in ("fallback", "holding", "sensor_fault"):
-        fields[flag] = bool(fields[flag])
-    return Status(counter=int(v["Counter"]), **fields)
+    return Status(
+        counter=int(v["Counter"]),
+        fallback=bool(v["Fallback"]),
+        holding=bool(v["Holding"]),
+        sensor_fault=bool(v["SensorFault"]),
+        active_index=int(v["ActiveIndex"]),
+        consecutive_misses=int(v["ConsecutiveMisses"]),
+        misses=int(v["Misses"]),
+        rejected=int(v["Rejected"]),
+    )
 
 
 def encode_state_raw(counter: int, raw: tuple[int, int, int, int]) -> bytes:

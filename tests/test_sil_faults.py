@@ -205,7 +205,8 @@ def test_scheduler_node_counts_backend_errors_and_bad_states():
     node.handle(frame(f.STATUS_ID, bytes(8)))  # not for the scheduler: ignored
     assert dict(node.stats.rejected) == {"crc": 1, "range": 1} and node.stats.received == 2
     node.handle(frame(f.STATE_ID, f.encode_state(5, np.zeros(4))))
-    assert node.stats.answered == 1 and f.decode_index(bytes(sent[-1].data))[:2] == (5, 2)
+    answer = f.decode_index(bytes(sent[-1].data))
+    assert node.stats.answered == 1 and (answer.counter, answer.index) == (5, 2)
 
 
 def test_status_heartbeat_carries_the_firmware_flags():
