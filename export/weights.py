@@ -10,14 +10,18 @@ import numpy as np
 
 from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
+from csched.initial import BENCHMARK_HIGH, BENCHMARK_LOW
 from csched.observation import observe
 
 INT8_MAX = 127
+CALIBRATION_N = 20_000
+CALIBRATION_SEED = 11
 
 
 @dataclass(frozen=True)
 class Dense:
-    """One layer y = W x + b; `weight` is (out, in) like torch; `qweight`/`scale` when quantised."""
+    """One layer y = W x + b; `weight` is (out, in) like torch; `qweight`/`scale` when quantised
+    (then `bias` is the bias-corrected one that the int8 C and ONNX use)."""
 
     weight: np.ndarray
     bias: np.ndarray
@@ -34,17 +38,47 @@ class Dense:
 
 
 def dense_layers(artifact: PolicyArtifact, int8: bool = False) -> list[Dense]:
-    """The artifact's Linear layers as float32 arrays (quantised too when `int8`); checks them."""
+    """The artifact's Linear layers as float32 arrays; checks them.
+
+    With `int8` the weights are quantised and each bias absorbs the layer's mean quantisation
+    error on calibration states (bias correction), see `bias_corrected`.
+    """
     layers = []
     for k, lin in enumerate(artifact.policy.linear_layers()):
         w = lin.weight.detach().cpu().numpy().astype(np.float32)
         b = lin.bias.detach().cpu().numpy().astype(np.float32)
         if not (np.isfinite(w).all() and np.isfinite(b).all()):
             raise ConfigError(f"layer {k} of the policy holds NaN or inf weights; nothing exported")
-        layers.append(quantise(w, b) if int8 else Dense(w, b))
+        layers.append(Dense(w, b))
     if layers[0].n_in != 5:
         raise ConfigError(f"the network takes {layers[0].n_in} inputs; csched exports need 5")
-    return layers
+    if not int8:
+        return layers
+    calibration = observe(calibration_states(), artifact.plant)
+    return bias_corrected(layers, artifact.policy.activation, calibration)
+
+
+def calibration_states(n: int = CALIBRATION_N, seed: int = CALIBRATION_SEED) -> np.ndarray:
+    """States uniform in the benchmark box (a seed disjoint from verification's) for int8."""
+    return np.random.default_rng(seed).uniform(BENCHMARK_LOW, BENCHMARK_HIGH, (n, 4))
+
+
+def bias_corrected(layers: list[Dense], activation: str, obs: np.ndarray) -> list[Dense]:
+    """Quantise every layer; shift its bias by E[(W - s q) h] over the float activations h.
+
+    Rounding errors of a row do not average out over one input distribution; this removes their
+    mean (bias correction, Nagel et al. 2019), which lifts index agreement on trained policies.
+    """
+    h = obs.astype(np.float64)
+    out = []
+    for k, layer in enumerate(layers):
+        q = quantise(layer.weight, layer.bias)
+        error = (layer.weight - q.qweight * q.scale[:, None]).astype(np.float64) @ h.mean(axis=0)
+        out.append(Dense(layer.weight, (layer.bias + error).astype(np.float32), q.qweight, q.scale))
+        h = h @ layer.weight.T.astype(np.float64) + layer.bias
+        if k < len(layers) - 1:
+            h = np.maximum(h, 0.0) if activation == "relu" else np.tanh(h)
+    return out
 
 
 def quantise(weight: np.ndarray, bias: np.ndarray) -> Dense:

@@ -36,7 +36,7 @@ from csched.export.verify import (
     verification_states,
     verify,
 )
-from csched.export.weights import source_sha256
+from csched.export.weights import calibration_states, dense_layers, source_sha256
 
 GOLDEN = Path(__file__).parent / "golden"
 DATE = BANNER_DATE
@@ -349,6 +349,20 @@ def test_quantise_is_symmetric_per_output_channel():
     err = np.abs(layer.qweight * layer.scale[:, None] - w)
     assert (err <= layer.scale[:, None] / 2 + 1e-7).all()
     assert layer.scale[3] > 50 * layer.scale[0]
+
+
+def test_bias_correction_removes_the_mean_quantisation_error():
+    art = _artifact(4)
+    calibration = c.observe(calibration_states())
+    flt, q8 = dense_layers(art), dense_layers(art, int8=True)
+    assert all(q.qweight is not None for q in q8)
+    # first layer: same inputs, so the corrected int8 layer is unbiased on the calibration set
+    y_float = calibration @ flt[0].weight.T + flt[0].bias
+    y_q = (calibration @ q8[0].qweight.T.astype(np.float32)) * q8[0].scale + q8[0].bias
+    y_plain = (calibration @ q8[0].qweight.T.astype(np.float32)) * q8[0].scale + flt[0].bias
+    assert np.abs((y_q - y_float).mean(axis=0)).max() < 1e-6
+    assert np.abs((y_plain - y_float).mean(axis=0)).max() > 1e-4
+    assert not np.array_equal(q8[1].bias, flt[1].bias)
 
 
 def test_int8_header_matches_numpy_emulation_and_reports(built, states):

@@ -57,8 +57,8 @@ static const float csched_policy_S0[8] = {
     0.00721204f, 0.007011843f
 };
 static const float csched_policy_B0[8] = {
-    0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f,
-    0.0f, 0.0f
+    -0.0008761064f, -1.1977995e-06f, 0.0003140307f, 0.00024485835f, -0.0028182692f, 0.00092291745f,
+    0.0023633384f, -0.0015528967f
 };
 
 static const int8_t csched_policy_Q1[8][3] = {
@@ -91,7 +91,7 @@ static const float csched_policy_S1[3] = {
     0.000055399454f, 0.000057930018f, 0.00004495887f
 };
 static const float csched_policy_B1[3] = {
-    0.0f, 0.0f, 0.0f
+    -0.00001539225f, -1.4571674e-05f, 0.000013026589f
 };
 
 /* out = (sum_i q[i][o] * in[i]) * s[o] + b[o]; int8 weights, float accumulate. */
