@@ -99,7 +99,11 @@ def _not_tie(logits):
     ("name", "int8"), [("csched_policy.h", False), ("csched_policy_int8.h", True)]
 )
 def test_golden_header_unchanged_but_for_the_date(name, int8):
-    art = _artifact(0, hidden=(8,))
+    art = c.PolicyArtifact(c.SchedulerPolicy(hidden=(8,)))
+    rng = np.random.default_rng(0)  # platform-independent values (torch's init uses LAPACK)
+    with torch.no_grad():
+        for t in art.policy.parameters():
+            t.copy_(torch.from_numpy(np.round(rng.uniform(-1, 1, tuple(t.shape)), 3)))
     text = DATE.sub(" on <DATE>.", generate_c_header(art, int8=int8))
     if os.environ.get("CSCHED_UPDATE_GOLDEN") == "1":
         (GOLDEN / name).write_text(text)
