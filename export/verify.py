@@ -148,6 +148,8 @@ class Int8Report:
     c_vs_emulation_scaled_diff: float | None
     c_vs_emulation_mismatches: int | None
     agreement_vs_float: float  # on the verification states
+    agreement_on_benchmark: float  # on every state the float policy visits on the benchmark
+    benchmark_states: int
     float_failures: int
     int8_failures: int
     episodes: int
@@ -275,13 +277,18 @@ def _int8_lines(q: Int8Report) -> list[str]:
             f"int8 C vs numpy emulation: max diff {q.c_vs_emulation_scaled_diff:.2e} x scale, "
             f"{q.c_vs_emulation_mismatches} index mismatches outside ties  {ok}"
         )
-    goal = "goal met" if q.agreement_vs_float >= INT8_AGREEMENT_GOAL else "below goal"
+    goal = "goal met" if q.agreement_on_benchmark >= INT8_AGREEMENT_GOAL else "below goal"
     loop = "ok" if q.failure_points <= INT8_FAILURE_GOAL else "FAIL"
     lines.append(
-        f"int8 vs float: index agreement {100 * q.agreement_vs_float:.2f} % "
-        f"(goal >= {100 * INT8_AGREEMENT_GOAL:.1f} %, {goal}); benchmark failures "
-        f"{q.int8_failures}/{q.episodes} vs float {q.float_failures}/{q.episodes} "
-        f"({q.failure_points:+.1f} points, limit +{INT8_FAILURE_GOAL:g})  {loop}"
+        f"int8 vs float index agreement: {100 * q.agreement_on_benchmark:.2f} % on the "
+        f"{q.benchmark_states} states of the float benchmark trajectories (goal >= "
+        f"{100 * INT8_AGREEMENT_GOAL:.1f} %, {goal}), {100 * q.agreement_vs_float:.2f} % on the "
+        "parity states"
+    )
+    lines.append(
+        f"int8 closed loop: benchmark failures {q.int8_failures}/{q.episodes} vs float "
+        f"{q.float_failures}/{q.episodes} ({q.failure_points:+.1f} points, limit "
+        f"+{INT8_FAILURE_GOAL:g})  {loop}"
     )
     if q.flash_bytes:
         lines.append(
@@ -420,10 +427,12 @@ def int8_report(
     """
     q = NumpyScheduler(artifact, int8=True)
     f = NumpyScheduler(artifact, int8=False)
-    if artifact.action_kind == "force":
-        agree = float(np.mean(np.abs(q(states) - f(states)) <= 0.01 * artifact.plant.f_max))
-    else:
-        agree = float(np.mean(q(states) == f(states)))
+
+    def agreement(at: np.ndarray) -> float:
+        if artifact.action_kind == "force":
+            return float(np.mean(np.abs(q(at) - f(at)) <= 0.01 * artifact.plant.f_max))
+        return float(np.mean(q(at) == f(at)))
+
     c_diff, c_mism = None, None
     if c_policy is not None:
         ref = Reference.build(artifact, states, q.logits(states))
@@ -434,6 +443,10 @@ def int8_report(
     kw = {"plant": artifact.plant, "gains": artifact.gains}
     q_loop = CScheduler(c_policy, "int8-c") if c_policy is not None else q
     f_loop = CScheduler(float_c_policy, "float-c") if float_c_policy is not None else f
-    float_fail = summarize(rollout(ics, f_loop, **kw)).failures
+    float_traj = rollout(ics, f_loop, **kw)
+    visited = float_traj.states[:, :-1][float_traj.active_mask()]
     int8_fail = summarize(rollout(ics, q_loop, **kw)).failures
-    return Int8Report(c_diff, c_mism, agree, int(float_fail), int(int8_fail), len(ics))
+    return Int8Report(
+        c_diff, c_mism, agreement(states), agreement(visited), len(visited),
+        int(summarize(float_traj).failures), int(int8_fail), len(ics),
+    )  # fmt: skip

@@ -380,6 +380,7 @@ def test_int8_header_matches_numpy_emulation_and_reports(built, states):
     float_ref = NumpyScheduler(arts["int8"], int8=False)
     agree = np.mean(emul(states) == float_ref(states))
     assert report.agreement_vs_float == pytest.approx(agree)
+    assert report.benchmark_states > 350 * 100 and 0.9 < report.agreement_on_benchmark <= 1.0
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # 350 x 500 tiny forwards: threads only add contention
     try:
