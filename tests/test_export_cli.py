@@ -9,6 +9,7 @@ import torch
 
 import csched as c
 from csched.export.cli import main
+from csched.export.cortexm import missing_tools
 
 
 def _files(d):
@@ -17,12 +18,18 @@ def _files(d):
 
 def test_exports_all_and_prints_the_parity_table(policy_file, tmp_path, capsys):
     out = tmp_path / "out"
-    assert main([str(policy_file), "--to", "all", "-o", str(out), "--no-target"]) == 0
+    assert main([str(policy_file), "--to", "all", "-o", str(out)]) == 0
     assert _files(out) == ["csched_policy.h", "csched_policy.onnx", "csched_policy_state.onnx"]
     text = capsys.readouterr().out
     assert "PASSED" in text and "10071 states" in text
     for backend in ("onnxruntime (obs)", "onnxruntime (state)", "C (gcc, ctypes)"):
         assert backend in text
+    if missing_tools():  # the run is skipped with a note; CI has the tools and runs it
+        assert "Cortex-M4F run skipped: needs" in text
+    else:
+        assert (
+            "Cortex-M4F (QEMU mps2-an386, csched_policy.h): 1071 states, 0 index mismatches" in text
+        )
     assert os.stat(out / "csched_policy.h").st_mode & 0o044  # readable by others
 
 
