@@ -129,7 +129,7 @@ class BackendRow:
     tie_mismatches: int  # inside ties: reported, allowed
     max_output_diff: float
     max_scaled_diff: float  # must be <= LOGIT_TOL
-    max_force_diff: float  # N
+    max_force_diff: float | None  # N; None where the backend computes no force
     force_scale: float = 1.0  # the force limit is FORCE_TOL x this (a force policy's scale)
 
     @property
@@ -137,7 +137,7 @@ class BackendRow:
         return (
             self.index_mismatches == 0
             and self.max_scaled_diff <= LOGIT_TOL
-            and self.max_force_diff <= FORCE_TOL * self.force_scale
+            and (self.max_force_diff is None or self.max_force_diff <= FORCE_TOL * self.force_scale)
         )
 
 
@@ -238,7 +238,8 @@ class VerifySummary:
         for r in self.rows:
             lines.append(
                 f"{r.backend:<22}{r.index_mismatches:>12}{r.tie_mismatches:>10}"
-                f"{r.max_output_diff:>17.2e}{r.max_scaled_diff:>10.2e}{r.max_force_diff:>16.2e}"
+                f"{r.max_output_diff:>17.2e}{r.max_scaled_diff:>10.2e}"
+                f"{'-' if r.max_force_diff is None else f'{r.max_force_diff:.2e}':>16}"
                 f"  {'ok' if r.passed else 'FAIL'}"
             )
         if self.controller_force_diff is not None:
@@ -387,7 +388,7 @@ def verify(
         if force_kind:
             rows.append(_force_row(label, ref, outs[0][:, 0], f_max))
         else:
-            rows.append(BackendRow(label, len(states), *ref.compare(outs[0], outs[1]), 0.0))
+            rows.append(BackendRow(label, len(states), *ref.compare(outs[0], outs[1]), None))
     controller_diff = None
     if c_policy is not None:
         c_out = c_policy.logits_batch(c_policy.observe_batch(states))
