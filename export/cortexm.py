@@ -29,7 +29,8 @@ ARM_SIZE = "arm-none-eabi-size"
 QEMU = "qemu-system-arm"
 MACHINE = "mps2-an386"
 CPU_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
-TARGET_FLAGS = [*CPU_FLAGS, "-Os", "-std=c99", "-ffunction-sections", "-fdata-sections"]
+TARGET_OPT = "-Os"
+TARGET_FLAGS = [*CPU_FLAGS, "-std=c99", "-ffunction-sections", "-fdata-sections"]
 CALIBRATION_LOOPS = 200_000
 """The calibration loop runs 2 instructions (subs, bne) per pass."""
 
@@ -204,18 +205,20 @@ def _run(cmd: list[str], cwd: Path, what: str, timeout: float = 120) -> str:
     return proc.stdout
 
 
-def target_size(header: str | Path, prefix: str = DEFAULT_PREFIX) -> TargetSize:
+def target_size(
+    header: str | Path, prefix: str = DEFAULT_PREFIX, opt: str = TARGET_OPT
+) -> TargetSize:
     """Compile the policy alone for the M4F and read its sections and stack frames."""
     p = check_prefix(prefix)
     with tempfile.TemporaryDirectory(prefix="csched-m4-size-") as tmp:
-        return _size_in(Path(header), p, Path(tmp))
+        return _size_in(Path(header), p, Path(tmp), opt)
 
 
-def _size_in(header: Path, p: str, work: Path) -> TargetSize:
+def _size_in(header: Path, p: str, work: Path, opt: str) -> TargetSize:
     (work / "size_unit.c").write_text(_SIZE_UNIT.format(p=p))
     shutil.copy(header, work / f"{p}.h")
     _run(
-        [ARM_CC, *TARGET_FLAGS, "-fstack-usage", "-c", "size_unit.c", "-o", "size_unit.o"],
+        [ARM_CC, *TARGET_FLAGS, opt, "-fstack-usage", "-c", "size_unit.c", "-o", "size_unit.o"],
         work,
         "cross-compiling the policy",
     )
@@ -239,8 +242,9 @@ def run_on_target(
     prefix: str = DEFAULT_PREFIX,
     work_dir: str | Path | None = None,
     timeout: float = 120,
+    opt: str = TARGET_OPT,
 ) -> TargetRun:
-    """Cross-compile `header` with a test program holding `states`, run it in QEMU, parse results.
+    """Cross-compile `header` (at `opt`) with a test program holding `states`, run it in QEMU.
 
     Raises OperationError when a tool is missing or a step fails.
     """
@@ -273,6 +277,7 @@ def run_on_target(
             [
                 ARM_CC,
                 *TARGET_FLAGS,
+                opt,
                 "-T",
                 "link.ld",
                 "--specs=rdimon.specs",
@@ -308,7 +313,7 @@ def run_on_target(
             f"{QEMU} -M {MACHINE}",
             timeout,
         )
-        size = target_size(header, p)
+        size = target_size(header, p, opt)
         elf_bytes = (work / "prog.elf").stat().st_size
     return _parse(out, len(s32), size, elf_bytes)
 
