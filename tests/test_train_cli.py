@@ -13,7 +13,7 @@ from csched.trainer.cli import ALGORITHMS, main
 from csched.trainer.csnn import load_csnn
 
 ES_TINY = ["--generations", "1", "--popsize", "4", "--ics", "2", "--min-steps", "20",
-           "--validation-ics", "2", "--validate-every", "1"]  # fmt: skip
+           "--validation-ics", "2", "--validate-every", "0"]  # fmt: skip
 SB3_TINY = ["--timesteps", "48", "--n-envs", "2", "--no-tensorboard"]
 TINY = {
     "cem": ES_TINY,

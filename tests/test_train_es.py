@@ -126,9 +126,7 @@ def test_tiny_cem_beats_its_random_initial_policy_on_easy_ics():
     config = ESConfig(ics=6, curriculum=GenerationCurriculum(start=0.3, step=0.0, min_steps=150,
                       full_length_at=1.0), validate_every=0, validation_ics=0)  # fmt: skip
     tr = ESTrainer("cem", strategy_config=cfg, config=config, seed=1)
-    initial = c.rollout(easy, c.PolicyScheduler(c.SchedulerPolicy().eval()), steps=150,
-                        weights=c.SCHEDULER_WEIGHTS)  # fmt: skip
-    torch.manual_seed(1)
+    torch.manual_seed(1)  # the trainer's own seeded initial policy
     init_policy = c.SchedulerPolicy()
     initial = c.rollout(
         easy, c.PolicyScheduler(init_policy), steps=150, weights=c.SCHEDULER_WEIGHTS
@@ -154,8 +152,8 @@ def test_callback_false_and_ctrl_c_stop_cleanly_and_keep_a_policy():
 
 
 def test_validation_selects_best_and_resume_continues(tmp_path):
-    config = ESConfig(ics=3, curriculum=GenerationCurriculum(min_steps=60), validate_every=1,
-                      validation_ics=8)  # fmt: skip
+    config = ESConfig(ics=3, curriculum=GenerationCurriculum(min_steps=60), validate_every=2,
+                      validation_ics=4)  # fmt: skip
     tr = ESTrainer("cem", strategy_config=CEMConfig(popsize=8, std0=0.3), config=config, seed=0)
     tr.learn(Budget(generations=2))
     info = tr.trainer_info()

@@ -76,7 +76,7 @@ class ProgressBar(Callback):
         self.score_key = score_key
         self.disable = disable
         self.bar: tqdm | None = None
-        self._done = 0.0
+        self._done = 0
         self._t0 = 0.0
 
     def on_start(self, trainer: Any) -> None:
@@ -94,8 +94,7 @@ class ProgressBar(Callback):
         if self.bar is None:
             return True
         key = {"gen": trainer.x_key, "step": "timesteps"}.get(self.unit)
-        now = float(record[key]) if key else float(int(time.perf_counter() - self._t0))
-        now = min(now, self.total)
+        now = min(int(record[key]) if key else int(time.perf_counter() - self._t0), self.total)
         if now > self._done:
             self.bar.update(now - self._done)
             self._done = now

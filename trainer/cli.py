@@ -58,6 +58,12 @@ def _parser() -> argparse.ArgumentParser:
     es.add_argument("--validation-ics", type=int, default=100, help="best-so-far selection set")
     es.add_argument("--workers", type=int, default=1, help="processes sharing the population")
     es.add_argument(
+        "--fail-penalty",
+        type=float,
+        default=0.0,
+        help="subtracted from an episode's return when it fails (fitness only)",
+    )
+    es.add_argument(
         "--init",
         choices=("random", "heuristic"),
         default="random",
@@ -117,7 +123,7 @@ def _es_trainer(args: argparse.Namespace, resume: c.PolicyArtifact | None) -> An
         min_steps=args.min_steps,
     )  # fmt: skip
     config = ESConfig(args.ics, args.box_ics, curriculum, args.validate_every,
-                      args.validation_ics, args.workers, args.init)  # fmt: skip
+                      args.validation_ics, args.workers, args.init, args.fail_penalty)  # fmt: skip
     return ESTrainer(strategy, kind, cfg, config, args.seed, *_resume_parts(resume, kind))
 
 

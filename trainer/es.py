@@ -39,6 +39,7 @@ class ESConfig:
     validation_ics: int = 100
     workers: int = 1
     init: str = "random"
+    fail_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         if self.init not in INITS:
@@ -106,7 +107,13 @@ class ESTrainer:
         self.strategy = cls(get_flat(self.policy), self.strategy_config, es_seed)
         self.rng = np.random.default_rng(ic_seed)
         self.evaluator = PopulationEvaluator(
-            self.policy.architecture, action_kind, None, plant, gains, config.workers
+            self.policy.architecture,
+            action_kind,
+            None,
+            plant,
+            gains,
+            config.workers,
+            config.fail_penalty,
         )
         self.validation_set = validation_ics(config.validation_ics)
         resumed = resumed or {}

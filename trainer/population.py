@@ -91,7 +91,8 @@ class PopulationScheduler:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Per-individual results of one population rollout: fitness = mean return over its ICs."""
+    """Per-individual results of one population rollout: fitness = mean return over its ICs
+    (minus `fail_penalty` per failed episode when the evaluator has one)."""
 
     fitness: np.ndarray
     fail_rate: np.ndarray
@@ -135,7 +136,9 @@ class PopulationEvaluator:
         plant: PlantParams = c.DEFAULT_PLANT,
         gains: ControllerGains = c.DEFAULT_GAINS,
         workers: int = 1,
+        fail_penalty: float = 0.0,
     ) -> None:
+        self.fail_penalty = float(fail_penalty)
         self.architecture = dict(architecture)
         self.action_kind = action_kind
         if weights is None:
@@ -164,7 +167,7 @@ class PopulationEvaluator:
             parts = [f.result() for f in futures]
             fit = np.concatenate([p[0] for p in parts])
             fail = np.concatenate([p[1] for p in parts])
-        return Evaluation(fit, fail, steps)
+        return Evaluation(fit - self.fail_penalty * fail, fail, steps)
 
     def close(self) -> None:
         """Shut the worker processes down (no-op in-process)."""
