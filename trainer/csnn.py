@@ -245,8 +245,12 @@ def load_csnn(path: str | Path) -> CSNNScheduler:
         raise PolicyFileError(path, f"cannot read ({exc.strerror or exc})") from None
     try:
         raw = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:
-        raise PolicyFileError(path, "refused: it holds Python objects beyond plain data") from None
+    except pickle.UnpicklingError as exc:
+        if "GLOBAL" not in str(exc):  # junk bytes also surface as UnpicklingError
+            raise PolicyFileError(path, "not a readable torch file (corrupt?)") from None
+        raise PolicyFileError(
+            path, "refused: it holds Python objects beyond plain data (loading could run code)"
+        ) from None
     except Exception:
         raise PolicyFileError(path, "not a readable torch file") from None
     if not isinstance(raw, dict) or raw.get("format") != FORMAT_NAME:

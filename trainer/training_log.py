@@ -85,7 +85,8 @@ def plot_learning_curve(
         ax2.set_ylabel("curriculum difficulty")
         ax2.set_ylim(0, 1.05)
         ax2.legend(loc="lower right", fontsize=8)
-    ax.legend(loc="upper left", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
     with atomic_path(path) as tmp:
