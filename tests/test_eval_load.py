@@ -70,3 +70,15 @@ def test_csnn_file_without_its_module_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "csched.trainer.csnn", None)  # import now fails
     with pytest.raises((ConfigError, ImportError)):
         load_scheduler(str(path))
+
+
+def test_shipped_csnn_and_cem_load_by_format():
+    from pathlib import Path
+
+    from csched.trainer.csnn import CSNNScheduler
+
+    models = Path(__file__).resolve().parents[1] / "models"
+    csnn, cem = load_schedulers([str(models / "csnn.pt"), str(models / "cem.pt")])
+    assert isinstance(csnn, CSNNScheduler) and csnn.name == "csnn"
+    assert isinstance(cem, c.PolicyScheduler) and cem.name == "cem"
+    assert set(np.unique(csnn(c.benchmark_ics(20)))) <= {0, 1, 2}
