@@ -19,7 +19,16 @@ TINY = {
     "cem": ES_TINY,
     "cmaes": ES_TINY,
     "cem-force": ES_TINY,
-    "ppo": [*SB3_TINY, "--hyperparam", "n_steps=8", "--hyperparam", "batch_size=16"],
+    "ppo": [
+        "--timesteps",
+        "48",
+        "--n-envs",
+        "2",
+        "--hyperparam",
+        "n_steps=8",
+        "--hyperparam",
+        "batch_size=16",
+    ],  # with TensorBoard
     "ppo-force": [*SB3_TINY, "--hyperparam", "n_steps=8", "--hyperparam", "batch_size=16"],
     "a2c": SB3_TINY,
     "a2c-force": SB3_TINY,
@@ -49,6 +58,8 @@ def test_every_algorithm_trains_saves_and_logs(algo, tmp_path, capsys):
     rows = list(csv.DictReader((tmp_path / f"{algo}.train.csv").open()))
     assert rows and rows[0]["elapsed_s"]
     assert (tmp_path / f"{algo}.curve.png").read_bytes()[:4] == b"\x89PNG"
+    if algo == "ppo":
+        assert list((tmp_path / "ppo_tb").rglob("events.out.tfevents.*"))
 
 
 def test_summary_reports_benchmark_and_reference_schedule(tmp_path, capsys):

@@ -110,11 +110,13 @@ def test_same_seed_same_result_and_other_seed_differs():
     assert not np.array_equal(get_flat(a.policy), get_flat(other.policy))
 
 
-def test_fitness_improves_over_the_first_generations():
-    cfg = CEMConfig(popsize=16, std0=0.3, extra_noise=1e-3)
+@pytest.mark.parametrize("strategy", ["cem", "cmaes"])
+def test_fitness_improves_over_the_first_generations(strategy):
+    cfg = (CEMConfig(popsize=16, std0=0.3, extra_noise=1e-3) if strategy == "cem"
+           else CMAESConfig(popsize=16, sigma0=0.3))  # fmt: skip
     config = ESConfig(ics=4, curriculum=GenerationCurriculum(start=0.3, step=0.0, min_steps=100,
                       full_length_at=1.0), validate_every=0, validation_ics=0)  # fmt: skip
-    tr = ESTrainer("cem", strategy_config=cfg, config=config, seed=0)
+    tr = ESTrainer(strategy, strategy_config=cfg, config=config, seed=0)
     tr.learn(Budget(generations=6))
     fit = [r["fitness_mean"] for r in tr.history]
     assert np.mean(fit[-2:]) > fit[0]

@@ -26,6 +26,9 @@ from .imitation import clone_scheduler
 from .population import PopulationEvaluator, get_flat, set_flat
 from .validation import BestKeeper, validate, validation_ics
 
+INITS = ("random", "heuristic")
+"""Where the search starts: the seeded random MLP, or an imitation of the preference rule."""
+
 
 @dataclass(frozen=True)
 class ESConfig:
@@ -52,9 +55,6 @@ class ESConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
-
-INITS = ("random", "heuristic")
-"""Where the search starts: the seeded random MLP, or an imitation of the preference rule."""
 
 STRATEGIES = {"cem": (CEM, CEMConfig), "cmaes": (CMAES, CMAESConfig)}
 
