@@ -49,6 +49,10 @@ def main() -> None:
         "csched-eval", *shipped, str(quick), "heuristic", "-q",
         "--json", str(OUT / "eval.json"), "--out", str(OUT / "eval"),
     )  # fmt: skip
+    took["oracle"] = run(
+        "The oracle bound (receding-horizon search, no training) beside the heuristic, 60 ICs",
+        "csched-eval", "heuristic", "oracle", "--n", "60", "-q", "--no-timing",
+    )  # fmt: skip
     export_args = [] if shutil.which("arm-none-eabi-gcc") else ["--no-target"]
     took["export"] = run(
         "Export to a C header and ONNX, verified against torch (and a Cortex-M4F under QEMU)",

@@ -1,4 +1,4 @@
-"""csched.trainer: Gymnasium envs, the batched VecEnv, and (as they land) trainers and evaluation."""
+"""csched.trainer: Gymnasium envs, the batched VecEnv, trainers, and the evaluation benchmark."""
 
 from .batch import CartPoleBatch
 from .envs import (
@@ -8,6 +8,16 @@ from .envs import (
     CartPoleSchedulerEnv,
     register_envs,
 )
+from .evaluate import (
+    EvalResult,
+    evaluate,
+    format_table,
+    load_scheduler,
+    load_schedulers,
+    to_json,
+)
+from .oracle import OracleScheduler
+from .scenarios import disturbance_study, noise_study
 from .vecenv import BatchedCartPoleVecEnv
 
 register_envs()
@@ -19,5 +29,14 @@ __all__ = [
     "CartPoleBatch",
     "CartPoleForceEnv",
     "CartPoleSchedulerEnv",
+    "EvalResult",
+    "OracleScheduler",
+    "disturbance_study",
+    "evaluate",
+    "format_table",
+    "load_scheduler",
+    "load_schedulers",
+    "noise_study",
     "register_envs",
+    "to_json",
 ]
