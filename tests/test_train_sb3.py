@@ -69,3 +69,22 @@ def test_curriculum_callback_raises_difficulty_when_episodes_succeed():
     assert tr.curriculum.difficulty in (pytest.approx(0.2), pytest.approx(0.05))
     np.testing.assert_allclose(tr.model.get_env().difficulty, tr.curriculum.difficulty)
     assert tr.trainer_info()["timesteps"] >= 4 * 505
+
+
+def test_resume_starts_from_the_saved_weights_and_continues_counts(tmp_path):
+    first = SB3Trainer("a2c", seed=0, n_envs=2, validate_every=0)
+    first.learn(Budget(timesteps=40))
+    art = first.save(tmp_path / "a2c.pt")
+    back = c.load_policy(art.path)
+    resumed = {**back.trainer, "difficulty": 0.3, "sha256": back.sha256}
+    second = SB3Trainer("a2c", seed=1, n_envs=2, init_policy=back.policy, resumed=resumed,
+                        validate_every=0)  # fmt: skip
+    assert second.curriculum.difficulty == 0.3
+    model = second._make_model(Budget(timesteps=40))
+    with torch.no_grad():
+        torch.testing.assert_close(to_scheduler_policy(model)(_obs(20)), back.policy(_obs(20)))
+    second.model = model
+    second.learn(Budget(timesteps=40))
+    info = second.trainer_info()
+    assert info["timesteps"] >= back.trainer["timesteps"] + 40
+    assert info["resumed_from"] == back.sha256

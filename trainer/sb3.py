@@ -179,6 +179,8 @@ class SB3Trainer:
         if n_envs is not None:
             self.hyperparams["n_envs"] = int(n_envs)
         self.curriculum = curriculum or SuccessCurriculum()
+        if resumed and "difficulty" in resumed:  # a resumed run goes on at its difficulty
+            self.curriculum.difficulty = float(resumed["difficulty"])
         self.record_every = record_every
         """Timesteps between log records (None: about 50 per timestep budget, at most 10k)."""
         self.validate_every = int(validate_every)
