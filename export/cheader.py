@@ -44,12 +44,13 @@ def _layer_arrays(p: str, k: int, layer: Dense) -> str:
     return w + "\n" + c_array("static const float", f"{p}_B{k}", layer.bias)
 
 
-def _dense_helpers(p: str, int8: bool, activation: str, hidden: bool = True) -> str:
-    """The dense-layer helper, and the activation helper when there are hidden layers."""
+def _dense_helpers(p: str, layers: list[Dense], activation: str) -> str:
+    """The dense helpers the layers need (float, int8) and the activation for hidden layers."""
     act = "x[i] = x[i] > 0.0f ? x[i] : 0.0f;" if activation == "relu" else "x[i] = tanhf(x[i]);"
-    if int8:
-        dense = f"""/* out = (sum_i q[i][o] * in[i]) * s[o] + b[o]; int8 weights, float accumulate. */
-static inline void {p}__dense(const int8_t *q, const float *s, const float *b,
+    parts = []
+    if any(layer.qweight is not None for layer in layers):
+        parts.append(f"""/* out = (sum_i q[i][o] * in[i]) * s[o] + b[o]; int8 weights, float accumulate. */
+static inline void {p}__dense_q8(const int8_t *q, const float *s, const float *b,
     const float *in, float *out, int n_in, int n_out)
 {{
     int i, o;
@@ -66,9 +67,9 @@ static inline void {p}__dense(const int8_t *q, const float *s, const float *b,
     for (o = 0; o < n_out; ++o) {{
         out[o] = out[o] * s[o] + b[o];
     }}
-}}"""
-    else:
-        dense = f"""/* out = b + sum_i in[i] * w[i][:]; w is input-major so the inner loop runs over outputs. */
+}}""")
+    if any(layer.qweight is None for layer in layers):
+        parts.append(f"""/* out = b + sum_i in[i] * w[i][:]; w is input-major so the inner loop runs over outputs. */
 static inline void {p}__dense(const float *w, const float *b, const float *in, float *out,
     int n_in, int n_out)
 {{
@@ -83,29 +84,30 @@ static inline void {p}__dense(const float *w, const float *b, const float *in, f
             out[o] += row[o] * xi;
         }}
     }}
-}}"""
-    if not hidden:
-        return dense
-    return f"""{dense}
-
-/* Hidden-layer activation ({activation}), in place. */
+}}""")
+    if len(layers) > 1:
+        parts.append(f"""/* Hidden-layer activation ({activation}), in place. */
 static inline void {p}__activate(float *x, int n)
 {{
     int i;
     for (i = 0; i < n; ++i) {{
         {act}
     }}
-}}"""
+}}""")
+    return "\n\n".join(parts)
 
 
-def _logits_body(p: str, layers: list[Dense], int8: bool) -> str:
+def _logits_body(p: str, layers: list[Dense]) -> str:
     lines = [f"    float h{k}[{layer.n_out}];" for k, layer in enumerate(layers[:-1])]
     src = "obs"
     for k, layer in enumerate(layers):
         last = k == len(layers) - 1
         dst = "logits" if last else f"h{k}"
-        w = f"&{p}_Q{k}[0][0], {p}_S{k}" if int8 else f"&{p}_W{k}[0][0]"
-        lines.append(f"    {p}__dense({w}, {p}_B{k}, {src}, {dst}, {layer.n_in}, {layer.n_out});")
+        if layer.qweight is not None:
+            call = f"{p}__dense_q8(&{p}_Q{k}[0][0], {p}_S{k}"
+        else:
+            call = f"{p}__dense(&{p}_W{k}[0][0]"
+        lines.append(f"    {call}, {p}_B{k}, {src}, {dst}, {layer.n_in}, {layer.n_out});")
         if not last:
             lines.append(f"    {p}__activate(h{k}, {layer.n_out});")
         src = dst
@@ -256,9 +258,10 @@ def generate_c_header(
         else "index policy: " + ", ".join(f"{i} = {n}" for i, n in enumerate(CONTROLLERS))
     )
     numbers = (
-        "int8 weights (symmetric, per output channel), float accumulate"
+        "int8 hidden-layer weights (symmetric, per output channel, bias-corrected), float "
+        "accumulate, float32 output layer"
         if int8
-        else ("float32 weights")
+        else "float32 weights"
     )
     index_macros = "\n".join(f"#define {P}_{name} {i}" for i, name in enumerate(CONTROLLERS))
     arrays = "\n\n".join(_layer_arrays(p, k, layer) for k, layer in enumerate(layers))
@@ -302,7 +305,7 @@ extern "C" {{
 
 {arrays}
 
-{_dense_helpers(p, int8, artifact.policy.activation, len(layers) > 1)}
+{_dense_helpers(p, layers, artifact.policy.activation)}
 
 /**
  * The observation map: [x/x_max, dx/v_max, cos theta, sin theta, dtheta/dtheta_max].
@@ -329,7 +332,7 @@ static inline void {p}_observe(const float state[4], float obs[5])
  */
 static inline void {p}_logits(const float obs[5], float logits[{P}_N_OUT])
 {{
-{_logits_body(p, layers, int8)}
+{_logits_body(p, layers)}
 }}
 
 {_controller_block(p, artifact)}

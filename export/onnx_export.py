@@ -68,7 +68,7 @@ def build_onnx(
     for k, layer in enumerate(layers):
         last = k == len(layers) - 1
         w_name = f"W{k}"
-        if int8:
+        if layer.qweight is not None:
             inits += [
                 numpy_helper.from_array(layer.qweight, f"Q{k}"),
                 numpy_helper.from_array(layer.scale, f"S{k}"),
@@ -122,7 +122,7 @@ def onnx_metadata(artifact: PolicyArtifact, raw_state: bool, int8: bool) -> dict
         "observation": json.dumps(observation_spec(artifact.plant)),
         "input": "state" if raw_state else "obs",
         "architecture": json.dumps(artifact.policy.architecture),
-        "weights": "int8-per-channel" if int8 else "float32",
+        "weights": "int8-hidden-per-channel+float32-output" if int8 else "float32",
         "opset": str(OPSET),
     }
 

@@ -40,8 +40,8 @@ class Dense:
 def dense_layers(artifact: PolicyArtifact, int8: bool = False) -> list[Dense]:
     """The artifact's Linear layers as float32 arrays; checks them.
 
-    With `int8` the weights are quantised and each bias absorbs the layer's mean quantisation
-    error on calibration states (bias correction), see `bias_corrected`.
+    With `int8` the hidden layers are quantised and each of their biases absorbs the layer's
+    mean quantisation error on calibration states (bias correction), see `bias_corrected`.
     """
     layers = []
     for k, lin in enumerate(artifact.policy.linear_layers()):
@@ -64,14 +64,18 @@ def calibration_states(n: int = CALIBRATION_N, seed: int = CALIBRATION_SEED) -> 
 
 
 def bias_corrected(layers: list[Dense], activation: str, obs: np.ndarray) -> list[Dense]:
-    """Quantise every layer; shift its bias by E[(W - s q) h] over the float activations h.
+    """Quantise the hidden layers; shift each bias by E[(W - s q) h] over the float activations h.
 
     Rounding errors of a row do not average out over one input distribution; this removes their
-    mean (bias correction, Nagel et al. 2019), which lifts index agreement on trained policies.
+    mean (bias correction, Nagel et al. 2019). The output layer stays float32: it holds few
+    weights (3 x 64) but decides the argmax, and near-tied Q-values (DQN) flip under int8.
     """
     h = obs.astype(np.float64)
     out = []
     for k, layer in enumerate(layers):
+        if k == len(layers) - 1:
+            out.append(layer)
+            break
         q = quantise(layer.weight, layer.bias)
         error = (layer.weight - q.qweight * q.scale[:, None]).astype(np.float64) @ h.mean(axis=0)
         out.append(Dense(layer.weight, (layer.bias + error).astype(np.float32), q.qweight, q.scale))
@@ -95,7 +99,7 @@ def forward(
     """float32 forward pass as the C computes it: int8 accumulates sum(q x) in float, then * s + b."""
     h = np.asarray(obs, dtype=np.float32)
     for k, layer in enumerate(layers):
-        if int8:
+        if int8 and layer.qweight is not None:
             h = (h @ layer.qweight.T.astype(np.float32)) * layer.scale + layer.bias
         else:
             h = h @ layer.weight.T + layer.bias

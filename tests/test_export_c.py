@@ -359,7 +359,7 @@ def test_bias_correction_removes_the_mean_quantisation_error():
     art = _artifact(4)
     calibration = c.observe(calibration_states())
     flt, q8 = dense_layers(art), dense_layers(art, int8=True)
-    assert all(q.qweight is not None for q in q8)
+    assert [q.qweight is not None for q in q8] == [True, True, False]  # output layer float
     # first layer: same inputs, so the corrected int8 layer is unbiased on the calibration set
     y_float = calibration @ flt[0].weight.T + flt[0].bias
     y_q = (calibration @ q8[0].qweight.T.astype(np.float32)) * q8[0].scale + q8[0].bias
