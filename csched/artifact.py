@@ -122,11 +122,11 @@ def _require(cond: bool, path: Path, reason: str) -> None:
         raise PolicyFileError(path, reason)
 
 
-def load_policy(path: str | Path) -> PolicyArtifact:
-    """Read and validate a policy file.
+def read_torch_file(path: str | Path) -> tuple[Any, bytes]:
+    """Load any torch file with weights_only=True; returns (object, file bytes) for hashing.
 
-    Raises PolicyFileError for a missing or unreadable file, a file that is not a csched policy,
-    a newer format version, a code-carrying pickle, mismatched shapes or NaN/inf weights.
+    Raises PolicyFileError for a missing or unreadable file, junk bytes, or a pickle whose
+    loading could run code.
     """
     path = Path(path)
     try:
@@ -136,7 +136,7 @@ def load_policy(path: str | Path) -> PolicyArtifact:
     except OSError as exc:
         raise PolicyFileError(path, f"cannot read ({exc.strerror})") from None
     try:
-        raw = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+        return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True), data
     except pickle.UnpicklingError as exc:
         if "GLOBAL" not in str(exc):  # junk bytes also surface as UnpicklingError
             raise PolicyFileError(
@@ -151,6 +151,16 @@ def load_policy(path: str | Path) -> PolicyArtifact:
         raise PolicyFileError(
             path, "not a readable torch file (truncated, corrupt, or another format)"
         ) from None
+
+
+def load_policy(path: str | Path) -> PolicyArtifact:
+    """Read and validate a policy file.
+
+    Raises PolicyFileError for a missing or unreadable file, a file that is not a csched policy,
+    a newer format version, a code-carrying pickle, mismatched shapes or NaN/inf weights.
+    """
+    path = Path(path)
+    raw, data = read_torch_file(path)
     _require(isinstance(raw, dict), path, "not a csched policy (the file holds no dict)")
     _require(
         raw.get("format") == FORMAT_NAME,

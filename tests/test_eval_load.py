@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-import types
-
 import numpy as np
 import pytest
 import torch
@@ -41,9 +38,7 @@ def test_csnn_file_goes_to_its_loader(tmp_path, monkeypatch):
         sched.name = ""
         return sched
 
-    fake = types.ModuleType("csched.trainer.csnn")
-    fake.load_csnn = load_csnn
-    monkeypatch.setitem(sys.modules, "csched.trainer.csnn", fake)
+    monkeypatch.setattr(sys.modules["csched.trainer.evaluate"], "load_csnn", load_csnn)
     sched = load_scheduler(str(path))
     assert seen == [path] and sched.name == "net"
 
@@ -62,14 +57,6 @@ def test_foreign_and_missing(tmp_path):
 def test_eval_time_is_a_positive_median():
     us = eval_time_us(c.PreferenceScheduler(), c.benchmark_ics(10), calls=20)
     assert 0 < us < 1e5
-
-
-def test_csnn_file_without_its_module_is_a_clear_error(tmp_path, monkeypatch):
-    path = tmp_path / "net.pt"
-    torch.save({"format": "csched-csnn", "version": 1}, path)
-    monkeypatch.setitem(sys.modules, "csched.trainer.csnn", None)  # import now fails
-    with pytest.raises((ConfigError, ImportError)):
-        load_scheduler(str(path))
 
 
 def test_shipped_csnn_and_cem_load_by_format():

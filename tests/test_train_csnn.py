@@ -45,7 +45,7 @@ def test_load_csnn_refuses_foreign_and_code_carrying_files(tmp_path, policy_file
     torch.save({"format": "csched-csnn", "payload": pickle.loads(pickle.dumps(Budget(1.0)))}, evil)
     with pytest.raises(PolicyFileError, match="refused"):
         load_csnn(evil)
-    with pytest.raises(PolicyFileError, match="cannot read"):
+    with pytest.raises(PolicyFileError, match="no such file"):
         load_csnn(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not torch")
     with pytest.raises(PolicyFileError, match="not a readable"):

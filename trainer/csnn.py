@@ -9,7 +9,6 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import io
-import pickle
 import time
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ import torch
 from torch import nn
 
 import csched as c
+from csched.artifact import read_torch_file
 from csched.errors import PolicyFileError
 from csched.initial import RADIUS_SCALE
 from csched.iofiles import atomic_write_bytes
@@ -239,20 +239,7 @@ class CSNNTrainer:
 def load_csnn(path: str | Path) -> CSNNScheduler:
     """Read a csched-csnn file (weights_only=True); any defect is a PolicyFileError naming it."""
     path = Path(path)
-    try:
-        blob = path.read_bytes()
-    except OSError as exc:
-        raise PolicyFileError(path, f"cannot read ({exc.strerror or exc})") from None
-    try:
-        raw = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        if "GLOBAL" not in str(exc):  # junk bytes also surface as UnpicklingError
-            raise PolicyFileError(path, "not a readable torch file (corrupt?)") from None
-        raise PolicyFileError(
-            path, "refused: it holds Python objects beyond plain data (loading could run code)"
-        ) from None
-    except Exception:
-        raise PolicyFileError(path, "not a readable torch file") from None
+    raw, blob = read_torch_file(path)
     if not isinstance(raw, dict) or raw.get("format") != FORMAT_NAME:
         fmt = raw.get("format") if isinstance(raw, dict) else None
         raise PolicyFileError(path, f"not a CSNN file (format {fmt!r}, expected {FORMAT_NAME!r})")

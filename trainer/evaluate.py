@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 import re
 import time
@@ -17,20 +16,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 import csched as c
+from csched.artifact import read_torch_file
 from csched.errors import ConfigError
 from csched.iofiles import atomic_write_text
 from csched.metrics import DEFAULT_COST
 
+from .csnn import FORMAT_NAME as CSNN_FORMAT
+from .csnn import load_csnn
 from .oracle import OracleScheduler
 
 AUTHORS_COST = c.CostParams(T=0.001)
 """The authors' scripts summed the stage cost with T = 0.001 per 10 ms row: shown beside ours."""
 
-CSNN_FORMAT = "csched-csnn"
 
 BUILTINS: dict[str, Callable[[], c.Scheduler]] = {
     "sm": lambda: c.ConstantScheduler(c.SM),
@@ -57,8 +57,8 @@ class EvalResult:
 def _peek_format(path: Path) -> Any:
     """The `format` field of a torch dict file, or None when it is not one (load_policy explains)."""
     try:
-        raw = torch.load(io.BytesIO(path.read_bytes()), map_location="cpu", weights_only=True)
-    except Exception:
+        raw, _ = read_torch_file(path)
+    except c.PolicyFileError:
         return None
     return raw.get("format") if isinstance(raw, dict) else None
 
@@ -79,14 +79,6 @@ def load_scheduler(spec: str, oracle: dict[str, Any] | None = None) -> c.Schedul
             f"{spec!r} is neither a built-in scheduler ({', '.join(BUILTINS)}) nor an existing file"
         )
     if _peek_format(path) == CSNN_FORMAT:
-        try:
-            from .csnn import load_csnn
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.csnn":
-                raise
-            raise ConfigError(
-                f"{path}: a CSNN file, but this csched has no csched.trainer.csnn to load it"
-            ) from None
         sched = load_csnn(path)
         if not getattr(sched, "name", ""):
             sched.name = path.stem
