@@ -7,6 +7,7 @@ time moves only when the code under test sleeps, spins or calls `advance` (the l
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 from csched.errors import ConfigError
@@ -27,14 +28,20 @@ class Clock(Protocol):
         ...
 
 
-def wait_until(clock: Clock, target_ns: int, spin_ns: int) -> int:
-    """Sleep until `spin_ns` before `target_ns`, then spin on the clock; returns the wake-up time.
+def wait_until(
+    clock: Clock, target_ns: int, spin_ns: int, warm: Callable[[], object] | None = None
+) -> int:
+    """Sleep until `spin_ns` before `target_ns`, call `warm`, then spin; returns the wake-up time.
 
-    Returns at once (without waiting) when `target_ns` is already past.
+    Returns at once (without waiting or warming) when `target_ns` is already past.
     """
     remaining = target_ns - clock.now_ns()
+    if remaining <= 0:
+        return clock.now_ns()
     if remaining > spin_ns:
         clock.sleep_ns(remaining - spin_ns)
+    if warm is not None:
+        warm()
     now = clock.now_ns()
     while now < target_ns:
         now = clock.now_ns()

@@ -153,7 +153,7 @@ def run_closed_loop(
         if on_tick is not None:
             on_tick(record)
 
-    result = loop.run(timed, apply, duration_s=duration_s)
+    result = loop.run(timed, apply, duration_s=duration_s, warm=lambda: step(-1))
     traj = sim.trajectory()
     summary = c.summarize(traj) if traj is not None else None
     return ClosedLoopResult(result, sim, summary, inject_every)

@@ -183,19 +183,27 @@ class FixedStepLoop:
         *,
         ticks: int | None = None,
         duration_s: float | None = None,
+        warm: Callable[[], object] | None = None,
     ) -> LoopResult:
-        """Run `ticks` releases (or `duration_s` worth); the first release is one period from now."""
+        """Run `ticks` releases (or `duration_s` worth); the first release is one period from now.
+
+        `warm` (untimed) runs after each sleep, before the spin: a dry call of the step there
+        reloads the code and weights a 10 ms sleep let go cold (on this VM the first call after
+        a sleep costs ~35 µs instead of ~2 µs for the C backend).
+        """
         if (ticks is None) == (duration_s is None):
             raise ConfigError("give exactly one of ticks or duration_s")
         n_ticks = ticks if ticks is not None else self.ticks_for(duration_s or 0.0)
         if n_ticks < 0:
             raise ConfigError(f"ticks must be >= 0, got {n_ticks}")
         with realtime_session(self.realtime) as report:
-            result = self._run(step, apply, n_ticks)
+            result = self._run(step, apply, n_ticks, warm)
         result.realtime = report
         return result
 
-    def _run(self, step: Step, apply: Apply | None, n_ticks: int) -> LoopResult:
+    def _run(
+        self, step: Step, apply: Apply | None, n_ticks: int, warm: Callable[[], object] | None
+    ) -> LoopResult:
         clock, period = self.clock, self.period_ns
         records: list[TickRecord] = []
         t0 = clock.now_ns() + period
@@ -206,7 +214,7 @@ class FixedStepLoop:
         k = 0
         while k < n_ticks:
             release = t0 + k * period
-            start = wait_until(clock, release, self.spin_ns)
+            start = wait_until(clock, release, self.spin_ns, warm)
             selected = int(step(k))
             end = clock.now_ns()
             met = end - release <= self.budget_ns

@@ -43,6 +43,24 @@ def test_releases_follow_the_absolute_schedule_and_spin_keeps_lateness_tiny():
     assert all(290 * US < s < 10 * MS - 300 * US + 10 * US for s in clock.sleeps)
 
 
+def test_warm_runs_untimed_after_each_sleep_before_the_release():
+    clock = FakeClock(read_cost_ns=1 * US)
+    warmed: list[int] = []
+    loop = FixedStepLoop(0.01, clock=clock, spin_s=300e-6)
+    res = loop.run(
+        scripted(clock, lambda k: 2 * MS if k == 2 else 50 * US),
+        ticks=5,
+        warm=lambda: (warmed.append(clock.t), clock.advance(100 * US)),
+    )
+    assert len(warmed) == 5
+    assert all(r.met and r.lateness_ns <= 1 * US for r in res.records)  # inside the spin window
+    assert all(r.compute_ns < 60 * US for r in res.records if r.tick != 2)  # warm-up not timed
+    for t, r in zip(warmed, res.records, strict=True):
+        assert r.release_ns - 300 * US <= t < r.release_ns
+    late = FakeClock()
+    assert wait_until(late, 0, 0, warm=lambda: pytest.fail("no warm-up once the release passed"))
+
+
 def test_oversleep_beyond_the_spin_window_shows_as_lateness_without_drift():
     clock = FakeClock(read_cost_ns=1 * US, oversleep_ns=500 * US)
     loop = FixedStepLoop(0.01, clock=clock, spin_s=300e-6)
