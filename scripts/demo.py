@@ -91,7 +91,7 @@ def summary(policy: Path, took: dict[str, float]) -> None:
         f"real time ({policy.name}, C backend): {run_stats['ticks']} ticks, "
         f"{run_stats['misses']} misses (the injected stalls), "
         f"fallback on {len(run_stats['fallback_ticks'])} ticks, "
-        f"p99 compute {run_stats['compute_us']['p99']:.0f} µs"
+        f"compute p50 {run_stats['compute_us']['p50']:.0f} µs (its p99 holds the stalls)"
     )
     agree = sil["agreement_with_sim"]
     print(
