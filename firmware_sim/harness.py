@@ -32,6 +32,7 @@ from csched.iofiles import atomic_write_text
 from csched.params import params_to_dict
 from csched.runtime import as_artifact, percentiles_us
 from csched.runtime.bus import BusConfig, has_vcan, loopback_only, options_without_vcan
+from csched.runtime.stats import json_safe
 
 from .compare import EpisodeComparison, agreement_summary, compare_episode
 from .netns import loopback_namespace
@@ -83,7 +84,7 @@ class SilReport:
 
     def write(self, path: Path) -> None:
         """Write the JSON report atomically (NaN as null)."""
-        atomic_write_text(path, json.dumps(_finite(self.to_dict()), indent=1) + "\n")
+        atomic_write_text(path, json.dumps(json_safe(self.to_dict()), indent=1) + "\n")
 
     def _episode(self, rec: EpisodeRecord, cmp: EpisodeComparison) -> dict[str, Any]:
         rtt = rec.rtt_us()
@@ -158,16 +159,6 @@ class SilReport:
                 self._episode(r, cmp) for r, cmp in zip(recs, self.comparisons, strict=True)
             ],
         }
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 class NodeProcess:

@@ -160,8 +160,8 @@ class DeadlineStats:
 
 
 def json_safe(obj: object) -> object:
-    """A copy of nested dicts/lists with NaN floats as None (strict JSON has no NaN)."""
-    if isinstance(obj, float) and math.isnan(obj):
+    """A copy of nested dicts/lists with NaN/inf floats as None (strict JSON has neither)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
         return {k: json_safe(v) for k, v in obj.items()}
