@@ -13,6 +13,7 @@ import torch
 import csched as c
 from csched.evaluation import OracleScheduler
 from csched.trainer.budget import Budget
+from csched.trainer.callbacks import Callback
 from csched.trainer.cli import main
 from csched.trainer.config import TrainConfig, resolve_config
 from csched.trainer.dagger import DAggerTrainer
@@ -167,3 +168,29 @@ def test_a_network_that_fails_or_chatters_on_the_reference_ic_ranks_after_one_th
     assert tr.rank(held) < tr.rank({**held, "val_fail_rate": 0.1, "val_ref_switches": math.inf})
     val = tr.validate()
     assert tr.keeper.best and "val_ref_switches" in val  # the reference IC is rolled out
+
+
+def test_ctrl_c_ends_the_run_like_a_stop_reason_and_keeps_the_best_validated_network():
+    events: list[str] = []
+
+    class Interrupting(Callback):
+        def on_start(self, trainer) -> None:
+            events.append("start")
+
+        def on_update(self, trainer, record) -> bool:
+            if record["iteration"] == 2:
+                raise KeyboardInterrupt
+            return True
+
+        def on_end(self, trainer) -> None:
+            events.append("end")
+
+    tr = DAggerTrainer(dagger_config(rollouts=3, label_every=50, epochs=2, finetune_generations=2))
+    tr.learn(Budget(generations=10), Interrupting())
+    assert tr.stop_reasons == {"interrupted": "Ctrl-C"} and tr.iteration == 2
+    assert events == ["start", "end"] and tr.elapsed_s > 0
+    assert all(r.get("driver") != "cem" for r in tr.history)  # no fine-tune after Ctrl-C
+    best = tr.keeper.best
+    assert best is not None
+    for name, weights in tr.policy.state_dict().items():
+        torch.testing.assert_close(weights, best["payload"][name], rtol=0, atol=0)

@@ -103,23 +103,35 @@ class Trainer(abc.ABC):
     def learning(
         self, callback: Callback, validate: Callable[[], dict[str, float]]
     ) -> Iterator[float]:
-        """The frame of a `learn` loop, which runs in the block; yields the start time.
+        """The frame of a `learn` loop, which runs in the block; yields the start time:
+        `running` around `stoppable`."""
+        with self.running(callback) as t0, self.stoppable(callback, validate):
+            yield t0
 
-        The callbacks hear on_start first and on_end last, whatever happens. Ctrl-C in the
-        block ends it like a stop reason ("interrupted"); then the last candidate is validated
-        (`validate_last`; a second Ctrl-C skips that) and the time spent goes into `elapsed_s`."""
+    @contextlib.contextmanager
+    def running(self, callback: Callback) -> Iterator[float]:
+        """The callbacks hear on_start first and on_end last, whatever happens in the block, and
+        the time it took goes into `elapsed_s`; yields the start time."""
         callback.on_start(self)
         t0 = time.perf_counter()
         try:
-            try:
-                yield t0
-            except KeyboardInterrupt:
-                self.stop_reasons = {"interrupted": "Ctrl-C"}
-            with contextlib.suppress(KeyboardInterrupt):
-                self.validate_last(callback, validate)
+            yield t0
         finally:
             self.elapsed_s += time.perf_counter() - t0
             callback.on_end(self)
+
+    @contextlib.contextmanager
+    def stoppable(
+        self, callback: Callback, validate: Callable[[], dict[str, float]]
+    ) -> Iterator[None]:
+        """Ctrl-C in the block ends it like a stop reason ("interrupted"); then the last
+        candidate is validated (`validate_last`; a second Ctrl-C skips that)."""
+        try:
+            yield
+        except KeyboardInterrupt:
+            self.stop_reasons = {"interrupted": "Ctrl-C"}
+        with contextlib.suppress(KeyboardInterrupt):
+            self.validate_last(callback, validate)
 
     def selected_record(self) -> Record | None:
         """The logged record (CSV row) of the update whose candidate was kept."""

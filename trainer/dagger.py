@@ -17,7 +17,6 @@ weighs `critical_weight` in the loss (cost-sensitive imitation, as in AggreVaTe)
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
 import time
@@ -227,21 +226,15 @@ class DAggerTrainer(NetworkTrainer):
         """Iterate until the budget (generations = iterations, or seconds) or a callback stops;
         Ctrl-C keeps the best validated network."""
         cb: Callback = as_callback(callback)
-        cb.on_start(self)
-        t0 = time.perf_counter()
         it0 = self.iteration
         self.stop_reasons = {}
-        try:
-            try:
+        with self.running(cb) as t0:
+            with self.stoppable(cb, self.validate):
                 while not (stop := budget.reasons(time.perf_counter() - t0, self.iteration - it0)):
                     if not self.emit(cb, self._iteration(t0)):
                         stop = {"callback": "a callback returned False"}
                         break
                 self.stop_reasons = stop
-            except KeyboardInterrupt:
-                self.stop_reasons = {"interrupted": "Ctrl-C"}
-            with contextlib.suppress(KeyboardInterrupt):
-                self.validate_last(cb, self.validate)
             if self.keeper.best:
                 self.policy.load_state_dict(self.keeper.best["payload"])
             generations = self.settings.finetune_generations
@@ -251,9 +244,6 @@ class DAggerTrainer(NetworkTrainer):
                 )
                 if left is None or left > 0:
                     self.finetune(Budget(seconds=left, generations=generations), cb, t0)
-        finally:
-            self.elapsed_s += time.perf_counter() - t0
-            cb.on_end(self)
         if self.keeper.best:
             self.policy.load_state_dict(self.keeper.best["payload"])
         return self
