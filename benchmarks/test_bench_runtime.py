@@ -1,9 +1,10 @@
 """Runtime latency gates: per-call inference of every backend and one full tick, against the 10 ms
 period, plus the ordering C < onnxruntime < torch measured side by side in the same run.
 
-Gates are set so noise cannot trip them. Each state is run REPEATS times back to back and its
-sample is the fastest of those: a preemption or a stolen vCPU slice delays one call, not three
-in a row, while a slower implementation slows all of them. The gated p99 is over those
+Gates are set so noise cannot trip them. Each round runs its states in REPEATS passes and a
+state's sample is the fastest of its REPEATS calls: a preemption, a stolen vCPU slice or a burst
+of load on the other core delays the calls of one stretch of time, not those of three passes
+milliseconds apart, while a slower implementation slows all of them. The gated p99 is over those
 samples (the input-dependent tail of the cost); the raw wall-clock p99 and max of every call
 are reported beside it. The ordering compares medians of interleaved rounds.
 pytest-benchmark has no percentiles (pytest-benchmark#92), so the figures come from
@@ -61,13 +62,13 @@ def states() -> list[np.ndarray]:
 
 def timed_round(call: Callable[[np.ndarray], object], states: list, sink: list) -> None:
     """Append the round's samples (ns) to `sink`: row 0 the fastest of REPEATS calls per state,
-    row 1 every call's own time (REPEATS per state)."""
+    rows 1.. every call's own time, one row per pass over the states."""
     clock = time.perf_counter_ns
     for s in states[:WARM_CALLS]:  # the first calls after pytest-benchmark's bookkeeping are cold
         call(s)
     out = np.empty((REPEATS + 1, len(states)), np.int64)
-    for i, s in enumerate(states):
-        for r in range(1, REPEATS + 1):
+    for r in range(1, REPEATS + 1):  # passes over all states: a state's calls are a pass apart
+        for i, s in enumerate(states):
             t0 = clock()
             call(s)
             out[r, i] = clock() - t0
