@@ -50,7 +50,9 @@ def test_every_algorithm_trains_saves_and_logs(algo, tmp_path, capsys):
     assert rc == 0
     printed = capsys.readouterr()
     summary = json.loads(printed.out)  # `--json -`: stdout is the JSON alone, the table on stderr
-    assert printed.err.startswith(f"csched-train {algo} (seed 3)")
+    count, unit = summary["updates"]["count"], summary["updates"]["unit"].removesuffix("s")
+    counted = f"{count} {unit}" if count == 1 else f"{count} {unit}s"  # 1 epoch, 48 timesteps
+    assert printed.err.startswith(f"csched-train {algo} (seed 3): {counted} in ")
     assert summary["algorithm"] == algo and summary["seed"] == 3
     assert summary["config"]["algorithm"] == algo
     if algo == "csnn":
@@ -231,6 +233,38 @@ def test_a_killed_run_leaves_the_previous_policy_and_log_byte_identical(tmp_path
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
     assert {p: p.read_bytes() for p in before} == before
+
+
+def test_sigterm_saves_the_best_so_far_skips_the_benchmark_and_exits_143(tmp_path):
+    """A batch system's time limit (SIGTERM) ends a run as Ctrl-C does, with 128 + 15."""
+    out = tmp_path / "p.pt"
+    argv = ["cem", "--out", str(out), "--no-progress", *ES_TINY, "--generations", "100000"]
+    proc = subprocess.Popen([sys.executable, "-c", "from csched.trainer.cli import main; "
+                             f"raise SystemExit(main({argv!r}))"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while not any(p.name.startswith(".p.train.csv") and p.stat().st_size > 400
+                      for p in tmp_path.iterdir()):  # fmt: skip
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        os.kill(proc.pid, signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert (
+        stderr.strip().splitlines()[-1] == f"csched-train: terminated; best-so-far saved to {out}"
+    )
+    assert "Traceback" not in stderr and "benchmark:" not in stdout
+    art = c.load_policy(out)
+    assert art.trainer["stop_reasons"] == {"terminated": "SIGTERM"}
+    with (tmp_path / "p.train.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) >= 2 and rows[-1]["val_fail_rate"]  # the last candidate was validated
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.curve.png", "p.pt", "p.train.csv"]
 
 
 def test_hidden_widths_reach_the_artifact_export_and_the_c_header(tmp_path, capsys):

@@ -4,6 +4,7 @@ the distilled policy saves, reloads and continues like any other trainer's."""
 from __future__ import annotations
 
 import math
+import signal
 import tomllib
 
 import numpy as np
@@ -12,6 +13,7 @@ import torch
 
 import csched as c
 from csched.evaluation import OracleScheduler
+from csched.shutdown import Terminated
 from csched.trainer.budget import Budget
 from csched.trainer.callbacks import Callback
 from csched.trainer.cli import main
@@ -170,7 +172,17 @@ def test_a_network_that_fails_or_chatters_on_the_reference_ic_ranks_after_one_th
     assert tr.keeper.best and "val_ref_switches" in val  # the reference IC is rolled out
 
 
-def test_ctrl_c_ends_the_run_like_a_stop_reason_and_keeps_the_best_validated_network():
+@pytest.mark.parametrize(
+    "stop, reasons",
+    [
+        (KeyboardInterrupt, {"interrupted": "Ctrl-C"}),
+        (lambda: Terminated(signal.SIGTERM), {"terminated": "SIGTERM"}),
+    ],
+    ids=["ctrl-c", "sigterm"],
+)
+def test_a_signal_ends_the_run_like_a_stop_reason_and_keeps_the_best_validated_network(
+    stop, reasons
+):
     events: list[str] = []
 
     class Interrupting(Callback):
@@ -179,7 +191,7 @@ def test_ctrl_c_ends_the_run_like_a_stop_reason_and_keeps_the_best_validated_net
 
         def on_update(self, trainer, record) -> bool:
             if record["iteration"] == 2:
-                raise KeyboardInterrupt
+                raise stop()
             return True
 
         def on_end(self, trainer) -> None:
@@ -187,9 +199,9 @@ def test_ctrl_c_ends_the_run_like_a_stop_reason_and_keeps_the_best_validated_net
 
     tr = DAggerTrainer(dagger_config(rollouts=3, label_every=50, epochs=2, finetune_generations=2))
     tr.learn(Budget(generations=10), Interrupting())
-    assert tr.stop_reasons == {"interrupted": "Ctrl-C"} and tr.iteration == 2
+    assert tr.stop_reasons == reasons and tr.iteration == 2 and tr.stopped_by_signal()
     assert events == ["start", "end"] and tr.elapsed_s > 0
-    assert all(r.get("driver") != "cem" for r in tr.history)  # no fine-tune after Ctrl-C
+    assert all(r.get("driver") != "cem" for r in tr.history)  # no fine-tune after the signal
     best = tr.keeper.best
     assert best is not None
     for name, weights in tr.policy.state_dict().items():

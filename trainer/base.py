@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import abc
 import contextlib
+import signal
 import time
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
@@ -19,12 +20,16 @@ import numpy as np
 import torch
 
 import csched as c
+from csched.shutdown import Terminated
 
 from .budget import Budget
 from .callbacks import Callback, CallbackLike, Record
 from .config import FAMILY, TrainConfig, config_from_artifact, resolve_config
 from .errors import TrainingConfigError
 from .validation import BestKeeper
+
+SIGNAL_STOPS = ("interrupted", "terminated")
+"""Stop reasons of a run that Ctrl-C or SIGTERM/SIGHUP ended; its best-so-far is still saved."""
 
 
 class Trainer(abc.ABC):
@@ -63,7 +68,8 @@ class Trainer(abc.ABC):
     # --- the common shape -----------------------------------------------------------------
     @abc.abstractmethod
     def learn(self, budget: Budget, callback: CallbackLike = None) -> Self:
-        """Train until the budget, a stop reason or a callback ends it; Ctrl-C keeps the best."""
+        """Train until the budget, a stop reason or a callback ends it; Ctrl-C or SIGTERM keeps
+        the best."""
 
     @abc.abstractmethod
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
@@ -124,14 +130,27 @@ class Trainer(abc.ABC):
     def stoppable(
         self, callback: Callback, validate: Callable[[], dict[str, float]]
     ) -> Iterator[None]:
-        """Ctrl-C in the block ends it like a stop reason ("interrupted"); then the last
-        candidate is validated (`validate_last`; a second Ctrl-C skips that)."""
+        """Ctrl-C or SIGTERM in the block ends it like a stop reason (`signal_stops`); then the
+        last candidate is validated (`validate_last`; a second Ctrl-C skips that)."""
+        with self.signal_stops():
+            yield
+        with contextlib.suppress(KeyboardInterrupt):
+            self.validate_last(callback, validate)
+
+    @contextlib.contextmanager
+    def signal_stops(self) -> Iterator[None]:
+        """Ctrl-C ("interrupted") or a termination signal ("terminated", e.g. a batch system's
+        SIGTERM at its time limit) in the block ends it as a stop reason, not an exception."""
         try:
             yield
         except KeyboardInterrupt:
             self.stop_reasons = {"interrupted": "Ctrl-C"}
-        with contextlib.suppress(KeyboardInterrupt):
-            self.validate_last(callback, validate)
+        except Terminated as exc:
+            self.stop_reasons = {"terminated": signal.Signals(exc.signum).name}
+
+    def stopped_by_signal(self) -> bool:
+        """Whether Ctrl-C or a termination signal ended the last `learn`."""
+        return any(reason in self.stop_reasons for reason in SIGNAL_STOPS)
 
     def selected_record(self) -> Record | None:
         """The logged record (CSV row) of the update whose candidate was kept."""

@@ -25,7 +25,7 @@ class Callback:
         return True
 
     def on_end(self, trainer: Any) -> None:
-        """After the last update, also after Ctrl-C."""
+        """After the last update, also after Ctrl-C or SIGTERM."""
 
 
 class CallbackList(Callback):

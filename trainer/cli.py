@@ -1,5 +1,6 @@
 """`csched-train ALGO --out policy.pt`: train a scheduler (or force baseline) and write the artifact,
-its CSV training log and learning-curve PNG; Ctrl-C stops cleanly and still saves the best-so-far.
+its CSV training log and learning-curve PNG; Ctrl-C or SIGTERM stops cleanly and still saves
+the best-so-far.
 
 Settings come from the defaults (the recipe), `--preset`, `--config FILE.toml` and the flags, in
 that order; `--print-config` prints the resolved config as TOML and exits."""
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -110,14 +112,18 @@ def _main(argv: Sequence[str] | None) -> int:
         log.discard()
     from .summary import format_summary, summarize_run
 
-    doc = summarize_run(trainer, saved, log.csv_path, log.png_path, evaluate=not args.no_eval)
+    terminated = trainer.stop_reasons.get("terminated")  # then the benchmark is not run
+    evaluate = not args.no_eval and terminated is None
+    doc = summarize_run(trainer, saved, log.csv_path, log.png_path, evaluate=evaluate)
     doc["config"] = config.to_dict()
     print(format_summary(doc, _validation_ics(config)), file=cli.text_output(json_target))
     cli.write_json(json_target, doc)
-    interrupted = "interrupted" in trainer.stop_reasons
-    if interrupted:
-        print(f"{PROG}: interrupted; best-so-far saved to {out}", file=sys.stderr)
-    return cli.EXIT_INTERRUPTED if interrupted else 0
+    if trainer.stopped_by_signal():
+        how = "terminated" if terminated else "interrupted"
+        print(f"{PROG}: {how}; best-so-far saved to {out}", file=sys.stderr)
+    if terminated:
+        return 128 + signal.Signals[terminated]
+    return cli.EXIT_INTERRUPTED if "interrupted" in trainer.stop_reasons else 0
 
 
 def _validation_ics(config: TrainConfig) -> int:

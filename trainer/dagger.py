@@ -224,7 +224,7 @@ class DAggerTrainer(NetworkTrainer):
     # --- the common trainer shape ---------------------------------------------------------
     def learn(self, budget: Budget, callback: CallbackLike = None) -> DAggerTrainer:
         """Iterate until the budget (generations = iterations, or seconds) or a callback stops;
-        Ctrl-C keeps the best validated network."""
+        Ctrl-C or SIGTERM keeps the best validated network (and skips the fine-tune)."""
         cb: Callback = as_callback(callback)
         it0 = self.iteration
         self.stop_reasons = {}
@@ -238,7 +238,7 @@ class DAggerTrainer(NetworkTrainer):
             if self.keeper.best:
                 self.policy.load_state_dict(self.keeper.best["payload"])
             generations = self.settings.finetune_generations
-            if generations and "interrupted" not in self.stop_reasons:
+            if generations and not self.stopped_by_signal():
                 left = (
                     None if budget.seconds is None else budget.seconds - (time.perf_counter() - t0)
                 )

@@ -149,7 +149,7 @@ class ESTrainer(NetworkTrainer):
         """Run generations until the budget, the strategy's stop() or a callback says stop.
 
         The last generation is always validated, so the saved candidate is a logged one. Ctrl-C
-        ends the run like a stop reason; the best-so-far policy is kept."""
+        or SIGTERM ends the run like a stop reason; the best-so-far policy is kept."""
         cb = as_callback(callback)
         gen0, steps0 = self.generation, self.timesteps
         self.stop_reasons = {}

@@ -239,8 +239,8 @@ class SB3Trainer(Trainer):
         return val
 
     def learn(self, budget: Budget, callback: CallbackLike = None) -> SB3Trainer:
-        """Train until the budget (timesteps or seconds) or a callback stops it; Ctrl-C keeps the
-        best validated actor."""
+        """Train until the budget (timesteps or seconds) or a callback stops it; Ctrl-C or SIGTERM
+        keeps the best validated actor."""
         cb = as_callback(callback)
         torch.set_num_threads(1)
         if self.model is None:
@@ -252,11 +252,10 @@ class SB3Trainer(Trainer):
         t0 = time.perf_counter()
         try:
             try:
-                self.model.learn(total, callback=bridge, tb_log_name=self.algorithm,
-                                 reset_num_timesteps=False, progress_bar=False)  # fmt: skip
-                self.stop_reasons = bridge.stop or {"timesteps": f"{total} reached"}
-            except KeyboardInterrupt:
-                self.stop_reasons = {"interrupted": "Ctrl-C"}
+                with self.signal_stops():
+                    self.model.learn(total, callback=bridge, tb_log_name=self.algorithm,
+                                     reset_num_timesteps=False, progress_bar=False)  # fmt: skip
+                    self.stop_reasons = bridge.stop or {"timesteps": f"{total} reached"}
             except (ValueError, RuntimeError) as exc:
                 raise TrainingError(
                     f"{self.algorithm} failed at {self.timesteps} steps: {exc}"

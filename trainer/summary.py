@@ -118,9 +118,10 @@ def format_summary(doc: dict[str, Any], validation_ics: int) -> str:
     """The summary as a table (what `csched-train` prints)."""
     unit = doc["updates"]["unit"]
     reasons = ", ".join(f"{k} ({v})" for k, v in doc["stop_reasons"].items()) or "-"
+    count, noun = doc["updates"]["count"], unit.removesuffix("s")  # "timesteps" too
     lines = [
-        f"csched-train {doc['algorithm']} (seed {doc['seed']}): {doc['updates']['count']} "
-        f"{unit}s in {doc['elapsed_s']:.0f} s; stopped by {reasons}",
+        f"csched-train {doc['algorithm']} (seed {doc['seed']}): {count} "
+        f"{noun if count == 1 else noun + 's'} in {doc['elapsed_s']:.0f} s; stopped by {reasons}",
         f"saved {doc['out']}; log {doc['log']}",
     ]
     sel = doc.get("selected")
