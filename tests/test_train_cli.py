@@ -206,6 +206,10 @@ def test_resume_continues_counts(tmp_path, capsys):
     assert b.trainer["generations"] == a.trainer["generations"] + 1  # the recorded budget again
     assert b.trainer["resumed_from"] == a.sha256
     assert b.trainer["config"]["es"]["popsize"] == 4  # the first run's settings carried over
+    start = next(csv.DictReader((tmp_path / "b.train.csv").open()))  # the saved mean, validated
+    assert int(start["generation"]) == a.trainer["generations"]
+    for key in ("val_fail_rate", "val_cost"):
+        assert float(start[key]) == pytest.approx(a.trainer["selected"][key], rel=1e-5)
 
 
 def test_resume_refuses_a_force_policy_for_an_index_trainer(force_policy_file, tmp_path, capsys):

@@ -76,6 +76,13 @@ def test_save_load_and_hidden_widths(tmp_path):
     assert again.iteration == 1 and again.driver() == "net"
     with pytest.raises(TrainingConfigError, match="hidden widths 16,16"):
         DAggerTrainer.load(path, dagger_config())
+    # resumed, the saved network is validated first and competes: the run never ends worse
+    again.learn(Budget(generations=2))
+    start = again.history[0]
+    assert start["iteration"] == 1 and start["val_fail_rate"] == art.trainer["selected"][
+        "val_fail_rate"]  # fmt: skip
+    assert [r["iteration"] for r in again.history] == [1, 2, 3]
+    assert again.keeper.best is not None and again.keeper.best["key"] <= again.rank(start)
 
 
 def test_hidden_widths_reach_the_export_and_the_c_header(tmp_path):

@@ -110,6 +110,8 @@ def test_resume_starts_from_the_saved_weights_and_continues_counts(tmp_path):
         torch.testing.assert_close(to_scheduler_policy(model)(_obs(20)), back.policy(_obs(20)))
     second.model = model
     second.learn(Budget(timesteps=40))
+    start = second.history[0]  # the saved actor, validated before the first step
+    assert start["timesteps"] == back.trainer["timesteps"] and "val_fail_rate" in start
     info = second.trainer_info()
     assert info["timesteps"] >= back.trainer["timesteps"] + 40
     assert info["resumed_from"] == back.sha256

@@ -94,6 +94,20 @@ class Trainer(abc.ABC):
         self.history.append(record)
         return callback.on_update(self, record) is not False
 
+    def validate_start(self, callback: Callback, validate: Callable[[], dict[str, float]]) -> None:
+        """A resumed run validates the network it continues from as its first logged row, and
+        that network competes for the saved file: the run never saves one that validates worse."""
+        if not self.resumed_from or self.history:
+            return
+        figures = validate()
+        if figures:
+            self.emit(callback, {self.x_key: self.progress_start(), "elapsed_s": self.elapsed_s,
+                                 **figures})  # fmt: skip
+
+    def progress_start(self) -> int:
+        """The update count `learn` starts from (a resumed run's count)."""
+        return 0
+
     def validate_last(self, callback: Callback, validate: Callable[[], dict[str, float]]) -> None:
         """Validate the final candidate when the last record holds no validation yet, and add the
         figures to that record (sent again with the same update count, so the log merges it):
@@ -130,8 +144,10 @@ class Trainer(abc.ABC):
     def stoppable(
         self, callback: Callback, validate: Callable[[], dict[str, float]]
     ) -> Iterator[None]:
-        """Ctrl-C or SIGTERM in the block ends it like a stop reason (`signal_stops`); then the
-        last candidate is validated (`validate_last`; a second Ctrl-C skips that)."""
+        """A resumed run first validates where it starts (`validate_start`). Ctrl-C or SIGTERM in
+        the block ends it like a stop reason (`signal_stops`); then the last candidate is
+        validated (`validate_last`; a second Ctrl-C skips that)."""
+        self.validate_start(callback, validate)
         with self.signal_stops():
             yield
         with contextlib.suppress(KeyboardInterrupt):

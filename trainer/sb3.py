@@ -251,6 +251,7 @@ class SB3Trainer(Trainer):
         self.stop_reasons = {}
         t0 = time.perf_counter()
         try:
+            self.validate_start(cb, self.validate_current)
             try:
                 with self.signal_stops():
                     self.model.learn(total, callback=bridge, tb_log_name=self.algorithm,
