@@ -11,6 +11,7 @@ import ctypes
 import ctypes.util
 import os
 import signal
+import threading
 from collections.abc import Iterator
 from types import FrameType
 from typing import Any
@@ -53,6 +54,22 @@ def stopped_by() -> int | None:
     return _interrupted[0] if _interrupted else None
 
 
+def signal_of(exc: BaseException) -> int | None:
+    """The signal behind `exc`: SIGINT for KeyboardInterrupt, a `Terminated`'s own, and the same
+    for an exception caused by one of them (a C extension re-wraps the signal's exception: Ray's
+    `wait` raises SystemError from it). None for an exception no signal caused."""
+    seen: set[int] = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return signal.SIGINT
+        if isinstance(link, Terminated):
+            return link.signum
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return None
+
+
 @contextlib.contextmanager
 def signals_as_exceptions() -> Iterator[None]:
     """Within the block SIGTERM and SIGHUP raise `Terminated` in the main thread; the previous
@@ -77,6 +94,23 @@ def signals_as_exceptions() -> Iterator[None]:
                 signal.signal(sig, handler)
         if previous_int is signal.default_int_handler:
             signal.signal(signal.SIGINT, previous_int)
+
+
+@contextlib.contextmanager
+def keeping_termination_handlers() -> Iterator[None]:
+    """Put the Python handlers of SIGTERM and SIGHUP back after the block. A native library
+    started in it may install its own (Ray's core worker does, in `ray.init`), which ends the
+    process with no `finally` run and no result written. Main thread only, as `signal` is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {sig: signal.getsignal(sig) for sig in TERMINATING}
+    try:
+        yield
+    finally:
+        for sig, handler in saved.items():
+            if handler is not None:
+                signal.signal(sig, handler)
 
 
 def _first(signum: int, frame: FrameType | None) -> None:

@@ -27,6 +27,7 @@ import numpy as np
 import csched as c
 from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST
+from csched.shutdown import keeping_termination_handlers
 
 from .benchmark import (
     DEFAULT_CHUNK,
@@ -98,19 +99,21 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
         _check_reachable(where, address, target)
         ray = ray_module()
         try:
-            ray.init(address=address, **quiet)
+            with keeping_termination_handlers():
+                ray.init(address=address, **quiet)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise ConfigError(f"{where}: cannot join the Ray cluster ({exc})") from exc
         return RaySession(True, address, _cluster_cpus(ray))
     ray = ray_module()
-    ray.init(
-        num_cpus=num_cpus or os.cpu_count() or 1,
-        include_dashboard=False,
-        _node_ip_address=LOOPBACK,
-        object_store_memory=OBJECT_STORE_BYTES,
-        _system_config={"task_oom_retries": 0},  # an out-of-memory trial fails, once
-        **quiet,
-    )
+    with keeping_termination_handlers():
+        ray.init(
+            num_cpus=num_cpus or os.cpu_count() or 1,
+            include_dashboard=False,
+            _node_ip_address=LOOPBACK,
+            object_store_memory=OBJECT_STORE_BYTES,
+            _system_config={"task_oom_retries": 0},  # an out-of-memory trial fails, once
+            **quiet,
+        )
     session = RaySession(True, None, _cluster_cpus(ray))
     node_ip = ray.util.get_node_ip_address()
     if node_ip != LOOPBACK:

@@ -12,6 +12,7 @@ import pytest
 
 import csched as c
 from csched.cli import run_cli
+from csched.shutdown import Terminated, keeping_termination_handlers, signal_of
 
 
 def _signal_then(signum: int, rewrap: bool):
@@ -61,3 +62,32 @@ def test_an_error_is_one_line_and_exit_2_and_a_bug_propagates(capsys):
 
     with pytest.raises(ImportError, match="a real missing module"):
         run_cli("prog", crashes, [])
+
+
+def test_signal_of_follows_the_chain_a_c_extension_leaves():
+    def chained(inner: BaseException) -> BaseException:
+        try:
+            try:
+                raise inner
+            except BaseException as exc:
+                raise SystemError("returned a result with an exception set") from exc
+        except SystemError as outer:
+            return outer
+
+    assert signal_of(KeyboardInterrupt()) == signal.SIGINT
+    assert signal_of(Terminated(signal.SIGHUP)) == signal.SIGHUP
+    assert signal_of(chained(Terminated(signal.SIGTERM))) == signal.SIGTERM  # Ray's wait
+    assert signal_of(chained(ValueError("a real error"))) is None
+    assert signal_of(ValueError("no signal")) is None
+
+
+def test_termination_handlers_survive_a_library_that_installs_its_own():
+    def ours(signum, frame) -> None: ...
+
+    previous = signal.signal(signal.SIGTERM, ours)
+    try:
+        with keeping_termination_handlers():
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)  # what ray.init does, natively
+        assert signal.getsignal(signal.SIGTERM) is ours
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -193,6 +193,49 @@ def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, r
     assert recorded["status"] == "failed"  # recorded, and run again by the next run
 
 
+def _trial_workers(prefix: str) -> list[int]:
+    """This test's Ray workers running a trial whose id starts with `prefix`."""
+    return [p for p in _descendants(os.getpid()) if _cmdline(p).startswith(f"ray::trial {prefix}")]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray_address, sig):
+    """Ctrl-C, or a batch system's SIGTERM at its time limit, on the driver: the running trial is
+    cancelled, the results are written with it as interrupted, and the exit status is 128 + sig."""
+    sweep = tmp_path / "long.toml"
+    sweep.write_text(LONG)
+    out = tmp_path / "out"
+    script = Path(sys.executable).with_name("csched-sweep")
+    cmd = [str(script), str(sweep), "--out", str(out), "--address", ray_address, "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not _trial_workers("cem-"):
+            assert proc.poll() is None and time.monotonic() < deadline, "no trial started"
+            time.sleep(0.5)
+        os.kill(proc.pid, sig)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + sig, stderr
+    how = "interrupted" if sig == signal.SIGINT else "terminated"
+    assert stderr.strip().splitlines()[-1] == (
+        f"{how}; 0 finished trials kept in {out}; run the same command to go on".join(
+            ["csched-sweep: ", ""]
+        )
+    )
+    assert "Traceback" not in stderr
+    doc = _read(out)
+    assert doc["interrupted"] is True and doc["stopped_by"] == signal.Signals(sig).name
+    assert [r["status"] for r in doc["trials"]] == ["interrupted"]
+    deadline = time.monotonic() + 60
+    while _trial_workers("cem-"):  # cancelled: its worker is killed
+        assert time.monotonic() < deadline, "the cancelled trial is still running"
+        time.sleep(0.5)
+
+
 def _generation() -> tuple[np.ndarray, np.ndarray, dict]:
     torch.manual_seed(0)
     policy = c.SchedulerPolicy()

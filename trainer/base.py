@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 import csched as c
-from csched.shutdown import Terminated
+from csched.shutdown import signal_of
 
 from .budget import Budget
 from .callbacks import Callback, CallbackLike, Record
@@ -159,10 +159,14 @@ class Trainer(abc.ABC):
         SIGTERM at its time limit) in the block ends it as a stop reason, not an exception."""
         try:
             yield
-        except KeyboardInterrupt:
-            self.stop_reasons = {"interrupted": "Ctrl-C"}
-        except Terminated as exc:
-            self.stop_reasons = {"terminated": signal.Signals(exc.signum).name}
+        except BaseException as exc:  # also what a C extension (Ray) made of the signal's
+            signum = signal_of(exc)
+            if signum is None:
+                raise
+            name = signal.Signals(signum).name
+            self.stop_reasons = (
+                {"interrupted": "Ctrl-C"} if signum == signal.SIGINT else {"terminated": name}
+            )
 
     def stopped_by_signal(self) -> bool:
         """Whether Ctrl-C or a termination signal ended the last `learn`."""

@@ -9,6 +9,7 @@ the table and in DIR/results.json)."""
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -18,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from csched import cli
 from csched.errors import ConfigError
 from csched.iofiles import atomic_write_bytes
+from csched.shutdown import signal_of
 
 from .results import (
     INTERRUPTED,
@@ -75,7 +77,8 @@ class SweepRun:
         self.kept = len(self.rows)
         self.started: set[str] = set()
         self.unfinished = RUNNING
-        """What a started trial without a result is: running, or interrupted after Ctrl-C."""
+        """What a started trial without a result is: running, or interrupted after Ctrl-C or
+        SIGTERM."""
         self.meta: dict[str, Any] = {}
 
     def todo(self) -> list[Trial]:
@@ -124,8 +127,9 @@ def _connect(run: SweepRun, args: argparse.Namespace) -> RaySession:
     return session
 
 
-def _execute(run: SweepRun, args: argparse.Namespace, session: RaySession) -> bool:
-    """Run the unfinished trials on Ray; True when Ctrl-C stopped the sweep."""
+def _execute(run: SweepRun, args: argparse.Namespace, session: RaySession) -> int | None:
+    """Run the unfinished trials on Ray; the signal that stopped the sweep (Ctrl-C's SIGINT, or
+    SIGTERM/SIGHUP, e.g. a batch system's time limit), None when it ran to the end."""
     from .runner import Progress, run_trials
 
     todo, spec = run.todo(), run.sweep.file
@@ -139,12 +143,15 @@ def _execute(run: SweepRun, args: argparse.Namespace, session: RaySession) -> bo
         run_trials(todo, run.record, run.start, max_concurrent=limit,
                    cpus_per_trial=spec.cpus_per_trial, timeout_s=spec.timeout_s,
                    progress=progress)  # fmt: skip
-    except KeyboardInterrupt:
-        return True
+    except BaseException as exc:
+        stopped_by = signal_of(exc)
+        if stopped_by is None:
+            raise
+        return stopped_by
     finally:
         progress.close()
         run.meta["wall_s"] = round(time.perf_counter() - t0, 1)
-    return False
+    return None
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -159,16 +166,17 @@ def _main(argv: Sequence[str] | None) -> int:
     todo = run.todo()
     print(f"{PROG}: {len(sweep.trials)} trials: {run.kept} finished before (kept), "
           f"{len(todo)} to run", file=sys.stderr)  # fmt: skip
-    interrupted = False
+    stopped_by: int | None = None
     if todo:
         session = _connect(run, args)
         try:
             atomic_write_bytes(out / "sweep.toml", sweep.path.read_bytes())
-            interrupted = _execute(run, args, session)
+            stopped_by = _execute(run, args, session)
         finally:
             session.close()
-    if interrupted:
+    if stopped_by is not None:
         run.meta["interrupted"] = True
+        run.meta["stopped_by"] = signal.Signals(stopped_by).name
         run.unfinished = INTERRUPTED
     doc = run.write()
     from .plot import plot_configurations
@@ -181,10 +189,11 @@ def _main(argv: Sequence[str] | None) -> int:
     written = ", ".join(str(p) for p in (out / "results.json", out / "results.csv", png) if p)
     print(f"wrote {written}", file=sys.stderr)
     tally = counts(doc["trials"])
-    if interrupted:
-        print(f"{PROG}: interrupted; {tally['ok']} finished trials kept in {out}; run the same "
+    if stopped_by is not None:
+        how = "interrupted" if stopped_by == signal.SIGINT else "terminated"
+        print(f"{PROG}: {how}; {tally['ok']} finished trials kept in {out}; run the same "
               "command to go on", file=sys.stderr)  # fmt: skip
-        return cli.EXIT_INTERRUPTED
+        return 128 + stopped_by  # 130 for Ctrl-C, 143 for SIGTERM
     return EXIT_TRIAL_FAILED if tally["failed"] else 0
 
 

@@ -131,7 +131,7 @@ def run_trials(
                 if now - t0 > timeout_s:
                     ray.cancel(ref, force=True)
                     end(ref, failure(f"killed: ran past the timeout of {timeout_s:g} s", now - t0))
-    except KeyboardInterrupt:
+    except BaseException:  # Ctrl-C, SIGTERM, or what Ray made of them: stop what runs
         for ref in running:
             ray.cancel(ref, force=True)
         raise
