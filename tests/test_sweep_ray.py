@@ -169,13 +169,18 @@ def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -
     pytest.fail(f"no running trial {prefix}")
 
 
-def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, ray_address):
+def _long_sweep(tmp_path: Path, ray_address: str) -> tuple[subprocess.Popen, Path]:
+    """A `csched-sweep` driver of the LONG sweep joining the module's instance, and its --out."""
     sweep = tmp_path / "long.toml"
     sweep.write_text(LONG)
     out = tmp_path / "out"
     script = Path(sys.executable).with_name("csched-sweep")
     cmd = [str(script), str(sweep), "--out", str(out), "--address", ray_address, "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), out
+
+
+def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, ray_address):
+    proc, out = _long_sweep(tmp_path, ray_address)
     try:
         _kill_trial_worker("cem-", proc, deadline_s=300)
         stdout, stderr = proc.communicate(timeout=300)
@@ -202,12 +207,7 @@ def _trial_workers(prefix: str) -> list[int]:
 def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray_address, sig):
     """Ctrl-C, or a batch system's SIGTERM at its time limit, on the driver: the running trial is
     cancelled, the results are written with it as interrupted, and the exit status is 128 + sig."""
-    sweep = tmp_path / "long.toml"
-    sweep.write_text(LONG)
-    out = tmp_path / "out"
-    script = Path(sys.executable).with_name("csched-sweep")
-    cmd = [str(script), str(sweep), "--out", str(out), "--address", ray_address, "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, out = _long_sweep(tmp_path, ray_address)
     try:
         deadline = time.monotonic() + 300
         while not _trial_workers("cem-"):

@@ -222,36 +222,37 @@ def test_a_killed_run_leaves_the_previous_policy_and_log_byte_identical(tmp_path
     out = tmp_path / "p.pt"
     assert main(["cem", "--out", str(out), "--no-progress", "--no-eval", *ES_TINY]) == 0
     before = {p: p.read_bytes() for p in (out, tmp_path / "p.train.csv")}
-    argv = ["cem", "--out", str(out), "--no-progress", "--no-eval", *ES_TINY,
-            "--generations", "100000"]  # fmt: skip
+    proc = _logging_run(["--no-eval", *ES_TINY], out, output=subprocess.DEVNULL)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert {p: p.read_bytes() for p in before} == before
+
+
+def _logging_run(flags: list[str], out, output: int) -> subprocess.Popen:
+    """A long `csched-train cem` writing `out`, once its log holds a few generations (stdout and
+    stderr go to `output`); killed if that does not come."""
+    argv = ["cem", "--out", str(out), "--no-progress", *flags, "--generations", "100000"]
     proc = subprocess.Popen([sys.executable, "-c", "from csched.trainer.cli import main; "
-                             f"main({argv!r})"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+                             f"raise SystemExit(main({argv!r}))"], stdout=output, stderr=output,
+                            text=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 120
-        while not any(p.name.startswith(".p.train.csv") and p.stat().st_size > 400
-                      for p in tmp_path.iterdir()):  # fmt: skip
+        while not any(p.name.startswith(f".{out.stem}.train.csv") and p.stat().st_size > 400
+                      for p in out.parent.iterdir()):  # fmt: skip
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.1)
-    finally:
+    except BaseException:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
-    assert {p: p.read_bytes() for p in before} == before
+        raise
+    return proc
 
 
 def test_sigterm_saves_the_best_so_far_skips_the_benchmark_and_exits_143(tmp_path):
     """A batch system's time limit (SIGTERM) ends a run as Ctrl-C does, with 128 + 15."""
     out = tmp_path / "p.pt"
-    argv = ["cem", "--out", str(out), "--no-progress", *ES_TINY, "--generations", "100000"]
-    proc = subprocess.Popen([sys.executable, "-c", "from csched.trainer.cli import main; "
-                             f"raise SystemExit(main({argv!r}))"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc = _logging_run(ES_TINY, out, output=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 120
-        while not any(p.name.startswith(".p.train.csv") and p.stat().st_size > 400
-                      for p in tmp_path.iterdir()):  # fmt: skip
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.1)
         os.kill(proc.pid, signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
