@@ -58,6 +58,7 @@ def test_hidden_width_and_resume(tmp_path):
     again.steps = 50
     again.learn(Budget(generations=1))
     assert again.trainer_info()["generations"] == 3
+    assert again.trainer_info()["elapsed_s"] > tr.trainer_info()["elapsed_s"]  # the first run's too
 
 
 def test_load_csnn_refuses_foreign_and_code_carrying_files(tmp_path, policy_file):

@@ -70,7 +70,7 @@ class CSNNTrainer(Trainer):
         torch.manual_seed(self.seed)
         self.nets = nets or [CostToGoNet(self.hidden) for _ in c.CONTROLLERS]
         self.epoch = int((resumed or {}).get("generations", 0))
-        self.elapsed_s = 0.0
+        self.elapsed_s = float((resumed or {}).get("elapsed_s", 0.0))
         self.validation_set = validation_ics(cs.validation_ics)
         self.data: list[tuple[torch.Tensor, torch.Tensor]] | None = None
 
