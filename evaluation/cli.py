@@ -18,6 +18,7 @@ import numpy as np
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
+from csched.shutdown import signal_of
 
 from . import scenarios
 from .benchmark import DEFAULT_CHUNK, EvalResult, reference_trajectory
@@ -259,8 +260,8 @@ def _main(argv: Sequence[str] | None) -> int:
     try:
         for entry in run.loaded:
             run.evaluate(entry)
-    except KeyboardInterrupt:
-        if run.results:  # keep what is done: the table and JSON of the finished schedulers
+    except BaseException as exc:  # Ctrl-C or SIGTERM (or Ray's re-wrap of either)
+        if run.results and signal_of(exc) is not None:  # keep what is done: table and JSON
             run.report()
         raise
     run.report()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import torch
 
 import csched as c
 from csched.evaluation.cli import main
+from csched.shutdown import Terminated
 
 RESULT_KEYS = {
     "scheduler", "file", "digest", "episodes", "failures", "fail_rate", "mean_cost",
@@ -174,20 +176,29 @@ def test_keep_trajectories_writes_every_episode(tmp_path):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
-def test_ctrl_c_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize(
+    "stop, status, line",
+    [
+        (KeyboardInterrupt, 130, "csched-eval: interrupted"),
+        (lambda: Terminated(signal.SIGTERM), 143, "csched-eval: terminated"),
+    ],
+    ids=["ctrl-c", "sigterm"],
+)
+def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, stop, status,
+                                                line):  # fmt: skip
     import csched.evaluation.cli as cli
     from csched.evaluation import evaluate_scheduler
 
     def interrupted_on_vf(entry, *args, **kwargs):
         if entry.name == "vf":
-            raise KeyboardInterrupt
+            raise stop()
         return evaluate_scheduler(entry, *args, **kwargs)
 
     monkeypatch.setattr(cli, "evaluator", lambda args: interrupted_on_vf)
     out = tmp_path / "r.json"
-    assert main(["lqr", "vf", "--n", "5", "--json", str(out), "-q", "--no-timing"]) == 130
+    assert main(["lqr", "vf", "--n", "5", "--json", str(out), "-q", "--no-timing"]) == status
     doc = json.loads(out.read_text())
     assert [r["scheduler"] for r in doc["results"]] == ["lqr"] and doc["interrupted"] is True
     captured = capsys.readouterr()
     assert "interrupted: 1 of 2 schedulers" in captured.out
-    assert captured.err.strip() == "csched-eval: interrupted"
+    assert captured.err.strip() == line
