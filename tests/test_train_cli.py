@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -210,6 +211,19 @@ def test_resume_continues_counts(tmp_path, capsys):
     assert int(start["generation"]) == a.trainer["generations"]
     for key in ("val_fail_rate", "val_cost"):
         assert float(start[key]) == pytest.approx(a.trainer["selected"][key], rel=1e-5)
+
+
+def test_a_model_made_before_configs_were_recorded_resumes_with_flags(tmp_path, capsys):
+    shipped = Path(__file__).resolve().parents[1] / "models" / "cem.pt"  # its config predates it
+    assert main(["--config", str(shipped), "--print-config"]) == 2
+    err = capsys.readouterr().err
+    assert "records no training config" in err and "configs/" in err
+    out = tmp_path / "more.pt"
+    assert main(["cem", "--resume", str(shipped), "--out", str(out), "--no-progress", "--no-eval",
+                 *ES_TINY]) == 0  # fmt: skip
+    art = c.load_policy(out)
+    assert art.trainer["resumed_from"] == c.load_policy(shipped).sha256
+    assert art.trainer["generations"] == c.load_policy(shipped).trainer["generations"] + 1
 
 
 def test_resume_refuses_a_force_policy_for_an_index_trainer(force_policy_file, tmp_path, capsys):

@@ -562,13 +562,20 @@ def _check_consistency(cfg: TrainConfig, source: str) -> None:
 def config_from_artifact(trainer: Mapping[str, Any], source: str) -> TrainConfig:
     """The resolved config recorded in an artifact's `trainer` field (recorded values win over
     today's defaults, so a changed default never changes what a file says it was made with)."""
-    recorded = trainer.get("config")
-    if not isinstance(recorded, Mapping) or "algorithm" not in recorded:
+    if not records_config(trainer):
         raise TrainingConfigError(
             f"{source}: records no training config (made before configs were recorded); "
-            "give the settings as flags or --config FILE.toml"
+            "give the settings as flags or --config FILE.toml (configs/ holds those of "
+            "csched's shipped models)"
         )
-    return resolve_config(recorded, source=source)
+    return resolve_config(dict(trainer["config"]), source=source)
+
+
+def records_config(trainer: Mapping[str, Any]) -> bool:
+    """Whether an artifact's `trainer` field holds a resolved config (files made before configs
+    were recorded hold none, or their trainer's own settings without an `algorithm`)."""
+    recorded = trainer.get("config")
+    return isinstance(recorded, Mapping) and "algorithm" in recorded
 
 
 def recorded_trainer(path: str | Path) -> dict[str, Any]:
@@ -594,7 +601,7 @@ def config_layer_from_file(path: str | Path, missing_ok: bool = False) -> dict[s
     if path.suffix != ".pt":
         return read_toml(path)
     trainer = recorded_trainer(path)
-    if missing_ok and not isinstance(trainer.get("config"), Mapping):
+    if missing_ok and not records_config(trainer):
         return None
     return config_from_artifact(trainer, str(path)).to_dict()
 
