@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from waiting import wait_for
 
 import csched as c
 from csched.evaluation.cli import main as eval_main
@@ -155,18 +156,28 @@ def test_four_trials_one_failing_then_a_rerun_keeps_the_finished_ones(tmp_path, 
     assert {k: results[k].stat().st_mtime_ns for k in before} == before
 
 
+def _trial_workers(prefix: str) -> list[int]:
+    """This test's Ray workers running a trial whose id starts with `prefix` (found among this
+    test's own processes by the title Ray gives them)."""
+    return [p for p in _descendants(os.getpid()) if _cmdline(p).startswith(f"ray::trial {prefix}")]
+
+
+def _running_trial(prefix: str, proc: subprocess.Popen, timeout_s: float) -> int:
+    """The worker pid of trial `prefix` once it runs; the test fails if the driver `proc` ends
+    first or nothing starts within `timeout_s`."""
+
+    def started() -> list[int]:
+        assert proc.poll() is None, f"the sweep ended before trial {prefix} ran"
+        return _trial_workers(prefix)
+
+    return wait_for(started, timeout_s, f"a running trial {prefix}", poll_s=0.5)[0]
+
+
 def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -> None:
-    """SIGKILL the Ray worker running the trial whose id starts with `prefix` (found among
-    this test's own processes by the title Ray gives it)."""
-    deadline = time.monotonic() + deadline_s
-    while time.monotonic() < deadline and proc.poll() is None:
-        for pid in _descendants(os.getpid()):
-            if _cmdline(pid).startswith(f"ray::trial {prefix}"):
-                time.sleep(2.0)  # let it get going: a kill in training, not at start-up
-                os.kill(pid, signal.SIGKILL)
-                return
-        time.sleep(0.5)
-    pytest.fail(f"no running trial {prefix}")
+    """SIGKILL the Ray worker running the trial whose id starts with `prefix`."""
+    pid = _running_trial(prefix, proc, deadline_s)
+    time.sleep(2.0)  # let it get going: a kill in training, not at start-up
+    os.kill(pid, signal.SIGKILL)
 
 
 def _long_sweep(tmp_path: Path, ray_address: str) -> tuple[subprocess.Popen, Path]:
@@ -198,21 +209,13 @@ def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, r
     assert recorded["status"] == "failed"  # recorded, and run again by the next run
 
 
-def _trial_workers(prefix: str) -> list[int]:
-    """This test's Ray workers running a trial whose id starts with `prefix`."""
-    return [p for p in _descendants(os.getpid()) if _cmdline(p).startswith(f"ray::trial {prefix}")]
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray_address, sig):
     """Ctrl-C, or a batch system's SIGTERM at its time limit, on the driver: the running trial is
     cancelled, the results are written with it as interrupted, and the exit status is 128 + sig."""
     proc, out = _long_sweep(tmp_path, ray_address)
     try:
-        deadline = time.monotonic() + 300
-        while not _trial_workers("cem-"):
-            assert proc.poll() is None and time.monotonic() < deadline, "no trial started"
-            time.sleep(0.5)
+        _running_trial("cem-", proc, 300)
         os.kill(proc.pid, sig)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -230,10 +233,7 @@ def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray
     doc = _read(out)
     assert doc["interrupted"] is True and doc["stopped_by"] == signal.Signals(sig).name
     assert [r["status"] for r in doc["trials"]] == ["interrupted"]
-    deadline = time.monotonic() + 60
-    while _trial_workers("cem-"):  # cancelled: its worker is killed
-        assert time.monotonic() < deadline, "the cancelled trial is still running"
-        time.sleep(0.5)
+    wait_for(lambda: not _trial_workers("cem-"), 60, "the cancelled trial's worker to end")
 
 
 def _generation() -> tuple[np.ndarray, np.ndarray, dict]:

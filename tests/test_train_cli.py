@@ -15,6 +15,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from waiting import wait_for
 
 import csched as c
 from csched.csnn import load_csnn
@@ -249,12 +250,14 @@ def _logging_run(flags: list[str], out, output: int) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-c", "from csched.trainer.cli import main; "
                              f"raise SystemExit(main({argv!r}))"], stdout=output, stderr=output,
                             text=True)  # fmt: skip
+
+    def logged() -> bool:
+        assert proc.poll() is None, "the training ended early"
+        return any(p.name.startswith(f".{out.stem}.train.csv") and p.stat().st_size > 400
+                   for p in out.parent.iterdir())  # fmt: skip
+
     try:
-        deadline = time.monotonic() + 120
-        while not any(p.name.startswith(f".{out.stem}.train.csv") and p.stat().st_size > 400
-                      for p in out.parent.iterdir()):  # fmt: skip
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.1)
+        wait_for(logged, 120, "a few logged generations")
     except BaseException:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
