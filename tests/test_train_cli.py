@@ -21,6 +21,7 @@ import csched as c
 from csched.csnn import load_csnn
 from csched.trainer.cli import main
 from csched.trainer.config import ALGORITHMS
+from csched.trainer.summary import beats, verdict
 
 ES_TINY = ["--generations", "1", "--popsize", "4", "--ics", "2", "--box-ics", "0", "--min-steps",
            "20", "--validation-ics", "2", "--validate-every", "0", "--init", "random"]  # fmt: skip
@@ -100,6 +101,21 @@ def test_summary_table_and_json_match_the_logged_row_of_the_kept_candidate(tmp_p
     word = "beats" if bench["beats_heuristic"] else "does NOT beat"
     assert f"{word} the heuristic" in table
     assert set(bench["reference"]["schedule"].split(" -> ")) <= {"SM", "VF", "LQR"}
+
+
+def test_verdict_on_equal_failures_names_the_costs_that_decide_it():
+    def row(failures, cost):
+        return {"failures": failures, "mean_cost": cost}
+
+    bench = {"policy": row(51, 159.32), "vf": row(55, 173.94), "heuristic": row(51, 160.37)}
+    bench |= {f"beats_{k}": beats(bench["policy"], bench[k]) for k in ("vf", "heuristic")}
+    assert verdict(bench) == ("beats VF alone (51 < 55 failures); beats the heuristic "
+                              "(51 = 51 failures, mean J 159.32 < 160.37)")  # fmt: skip
+    bench["heuristic"] = row(51, 150.0)
+    bench["beats_heuristic"] = beats(bench["policy"], bench["heuristic"])
+    assert verdict(bench).endswith(
+        "does NOT beat the heuristic (51 = 51 failures, mean J 159.32 > 150.00)"
+    )
 
 
 def _toml(tmp_path, text: str):

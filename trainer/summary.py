@@ -150,12 +150,20 @@ def format_summary(doc: dict[str, Any], validation_ics: int) -> str:
 
 
 def verdict(bench: dict[str, Any]) -> str:
-    """'beats VF alone (46 < 55 failures) and the heuristic (46 < 51 failures)' and the like."""
-    mine = bench["policy"]["failures"]
+    """'beats VF alone (46 < 55 failures) and the heuristic (46 < 51 failures)' and the like; a
+    tie in failures names the mean costs J that decide it."""
+    mine, my_cost = bench["policy"]["failures"], bench["policy"]["mean_cost"]
     parts = []
     for key, label in BASELINES.items():
         other = bench[key]["failures"]
-        rel = "<" if mine < other else "=" if mine == other else ">"
+        why = f"{mine} {_relation(mine, other)} {other} failures"
+        if mine == other:
+            cost = bench[key]["mean_cost"]
+            why += f", mean J {my_cost:.2f} {_relation(my_cost, cost)} {cost:.2f}"
         word = "beats" if bench[f"beats_{key}"] else "does NOT beat"
-        parts.append(f"{word} {label} ({mine} {rel} {other} failures)")
+        parts.append(f"{word} {label} ({why})")
     return "; ".join(parts)
+
+
+def _relation(a: float, b: float) -> str:
+    return "<" if a < b else "=" if a == b else ">"
