@@ -48,7 +48,14 @@ from .plant import DEFAULT_PLANT, as_states, failed, step, step_one
 from .policy import SchedulerPolicy
 from .reward import preference_probs, preference_scores, shaped_reward
 from .rollout import Trajectory, rollout
-from .schedulers import ConstantScheduler, PolicyScheduler, PreferenceScheduler, Scheduler
+from .schedulers import (
+    NO_INDEX,
+    ConstantScheduler,
+    PolicyScheduler,
+    PreferenceScheduler,
+    Scheduler,
+    held_choice,
+)
 
 __version__: str
 
@@ -62,6 +69,7 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "LQR",
+    "NO_INDEX",
     "OBS_NAMES",
     "REFERENCE_IC",
     "SCHEDULER_WEIGHTS",
@@ -96,6 +104,7 @@ __all__ = [
     "discrete_lqr",
     "discretise",
     "failed",
+    "held_choice",
     "linear_force",
     "linearise",
     "load_csnn",

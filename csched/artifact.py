@@ -25,6 +25,7 @@ from .params import (
     CONTROLLERS,
     ControllerGains,
     PlantParams,
+    Range,
     params_to_dict,
     show_value,
 )
@@ -75,6 +76,7 @@ class PolicyArtifact:
     `sha256` hashes the file's bytes; `digest` (hex) its contents, weights and metadata
     (`csched.policyfile.content_digest`): stored in a version-2 file and checked on load,
     computed from a version-1 file, which has none (`format_version` says which).
+    `hysteresis` is the held-selection margin of `csched.held_choice` (0: the plain argmax).
     """
 
     policy: SchedulerPolicy
@@ -88,10 +90,13 @@ class PolicyArtifact:
     sha256: str = ""
     digest: str = ""
     format_version: int = FORMAT_VERSION
+    hysteresis: float = 0.0
 
     def __post_init__(self) -> None:
         if self.action_kind not in ACTION_KINDS:
             raise ConfigError(f"action_kind must be one of {sorted(ACTION_KINDS)}")
+        if problem := hysteresis_problem(self.hysteresis, self.action_kind):
+            raise ConfigError(f"hysteresis {problem}")
         if self.policy.sizes[-1] != ACTION_KINDS[self.action_kind]:
             raise ConfigError(
                 f"a {self.action_kind!r} policy needs {ACTION_KINDS[self.action_kind]} outputs, "
@@ -105,7 +110,9 @@ class PolicyArtifact:
 
     def scheduler(self) -> PolicyScheduler:
         """This policy as a vectorised scheduler for `rollout`."""
-        return PolicyScheduler(self.policy, self.action_kind, self.plant, self.name)
+        return PolicyScheduler(
+            self.policy, self.action_kind, self.plant, self.name, self.hysteresis
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The on-disk dict (plain types and tensors only), its `digest` included."""
@@ -123,6 +130,8 @@ class PolicyArtifact:
             "created": self.created or _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "csched_version": self.csched_version or _version(),
         }
+        if self.hysteresis:  # left out at 0, so such files stay as they were
+            doc["hysteresis"] = float(self.hysteresis)
         doc["digest"] = content_digest(doc)
         return doc
 
@@ -141,6 +150,21 @@ class PolicyArtifact:
         return self.path
 
 
+HYSTERESIS_RANGE = Range(0.0, 100.0)
+"""The held-selection margins a policy may carry (logit units; 0 is the plain argmax)."""
+
+
+def hysteresis_problem(value: object, action_kind: str) -> str | None:
+    """Why `value` is no hysteresis margin for an `action_kind` policy, or None when it is."""
+    if type(value) not in (int, float):
+        return f"must be {HYSTERESIS_RANGE.describe()}, got {show_value(value)}"
+    if problem := HYSTERESIS_RANGE.problem(value):
+        return problem
+    if value and action_kind != "index":
+        return f"must be 0 for a {action_kind!r} policy (it selects no controller)"
+    return None
+
+
 def save_policy(
     path: str | Path,
     policy: SchedulerPolicy,
@@ -148,9 +172,12 @@ def save_policy(
     trainer: dict[str, Any] | None = None,
     plant: PlantParams = DEFAULT_PLANT,
     gains: ControllerGains = DEFAULT_GAINS,
+    hysteresis: float = 0.0,
 ) -> PolicyArtifact:
-    """Wrap `policy` in an artifact and save it; `trainer` says who trained it and how."""
-    art = PolicyArtifact(policy, action_kind, plant, gains, dict(trainer or {}))
+    """Wrap `policy` in an artifact and save it; `trainer` says who trained it and how,
+    `hysteresis` the margin its index selection holds by (`csched.held_choice`)."""
+    trained = dict(trainer or {})
+    art = PolicyArtifact(policy, action_kind, plant, gains, trained, hysteresis=hysteresis)
     art.save(path)
     return art
 
@@ -176,6 +203,9 @@ def _check_scheduler(c: Checker, raw: dict[str, Any]) -> dict[str, Any]:
     activation = c.label(arch["activation"], "architecture.activation", list(ACTIVATIONS))
     sizes = mlp_sizes(c, arch["hidden"], "architecture.hidden", n_in, n_out)
     provenance = c.provenance(raw)
+    hysteresis = raw.get("hysteresis", 0.0)
+    if problem := hysteresis_problem(hysteresis, action_kind):
+        raise c.fail("hysteresis", problem)
     plant = provenance["plant"]
     obs = c.table(
         raw["observation"], "observation", ("id", "names", "x_max", "v_max", "dtheta_max")
@@ -203,6 +233,7 @@ def _check_scheduler(c: Checker, raw: dict[str, Any]) -> dict[str, Any]:
         "n_out": n_out,
         "activation": activation,
         **provenance,
+        "hysteresis": float(hysteresis),
         "state_dict": c.tensors(raw["state_dict"], "state_dict", shapes),
     }
 
@@ -219,6 +250,7 @@ POLICY_FILE = FileFormat(
         "action_kind": str,
     },
     check=_check_scheduler,
+    optional={"hysteresis": (int, float)},
 )
 """The schema of csched-policy files (read by `csched.policyfile.read_policy_file`)."""
 
@@ -241,6 +273,7 @@ def _artifact_from_file(pf: PolicyFile) -> PolicyArtifact:
         pf.sha256,
         pf.digest,
         pf.version,
+        f["hysteresis"],
     )
 
 

@@ -512,11 +512,14 @@ class FileFormat:
     label: str
     fields: Mapping[str, type | tuple[type, ...]]
     check: Callable[[Checker, dict[str, Any]], dict[str, Any]]
+    optional: Mapping[str, type | tuple[type, ...]] = field(default_factory=dict)
+    """Fields a file may leave out at any version (written only when they differ from their
+    default, so files without them stay as they were)."""
 
     @property
     def schema(self) -> dict[str, type | tuple[type, ...]]:
         """Every top-level field (digest aside) and its type: the format's own, then provenance."""
-        return {**self.fields, **PROVENANCE_FIELDS}
+        return {**self.fields, **self.optional, **PROVENANCE_FIELDS}
 
 
 @dataclass(frozen=True)
@@ -586,7 +589,7 @@ def read_policy_file(path: str | Path, formats: Sequence[FileFormat]) -> PolicyF
         raise PolicyFileError(
             path, f"unknown field(s) {', '.join(unknown[:5])} in a version-{version} {fmt.label}"
         )
-    required = set(fmt.fields if version == 1 else fmt.schema)
+    required = set(fmt.fields if version == 1 else fmt.schema) - set(fmt.optional)
     required |= {DIGEST_FIELD} if version >= 2 else set()
     missing = sorted(required - set(raw))
     if missing:

@@ -60,6 +60,8 @@ def rollout(
     """
     s = as_states(ics).copy()
     n = s.shape[0]
+    if callable(reset := getattr(scheduler, "reset", None)):
+        reset()  # a stateful scheduler (held selection, the oracle) starts new episodes
     k_max = plant.episode_steps if steps is None else steps
     states = np.empty((k_max + 1, n, 4))  # time-major while filled: each step writes one block
     states[0] = s

@@ -53,8 +53,34 @@ class PreferenceScheduler:
         return np.argmax(preference_scores(states, self.plant), axis=1)
 
 
+NO_INDEX = -1
+"""No controller: what `previous` is at the start of an episode (the C header's NO_INDEX)."""
+
+
+def held_choice(logits: np.ndarray, previous: np.ndarray, margin: float) -> np.ndarray:
+    """Held selection: the argmax of each row of `logits` (N, 3), except that the controller
+    `previous` (N,) keeps running while the best logit beats its own by less than `margin`.
+
+    A logit hysteresis: where two controllers score nearly the same, a memoryless argmax
+    chatters between them. The difference is taken in float32, as the exported C does; a
+    `previous` outside 0..2 (NO_INDEX) gives the plain argmax, and so does `margin` 0.
+    """
+    z = np.asarray(logits, dtype=np.float32)
+    best = np.argmax(z, axis=1)
+    prev = np.asarray(previous, dtype=np.int64)
+    valid = (prev >= 0) & (prev < z.shape[1])
+    rows = np.arange(len(z))
+    gap = z[rows, best] - z[rows, np.where(valid, prev, best)]
+    keep = valid & (gap < np.float32(margin))
+    return np.where(keep, prev, best).astype(np.int64)
+
+
 class PolicyScheduler:
-    """A trained `SchedulerPolicy`: observe, forward, argmax (or f_max * tanh for force policies)."""
+    """A trained `SchedulerPolicy`: observe, forward, argmax (or f_max * tanh for force policies).
+
+    With a `hysteresis` margin > 0 the index scheduler holds (`held_choice`): it remembers the
+    indices it returned last, for a batch of the same size; `reset()` starts new episodes.
+    """
 
     def __init__(
         self,
@@ -62,15 +88,28 @@ class PolicyScheduler:
         action_kind: str = "index",
         plant: PlantParams = DEFAULT_PLANT,
         name: str = "policy",
+        hysteresis: float = 0.0,
     ) -> None:
         self.policy = policy.eval()
         self.action_kind = action_kind
         self.plant = plant
         self.name = name
+        self.hysteresis = hysteresis
+        self.previous: np.ndarray | None = None
+
+    def reset(self, progress: bool | None = None) -> None:
+        """Forget the last indices: the next call starts every episode from the plain argmax.
+        (`progress` is the oracle's bar setting, the other stateful scheduler; unused here.)"""
+        self.previous = None
 
     @torch.no_grad()
     def __call__(self, states: np.ndarray) -> np.ndarray:
         out = self.policy(torch.from_numpy(observe(states, self.plant)))
         if self.action_kind == "force":
             return (self.plant.f_max * torch.tanh(out[:, 0])).double().numpy()
-        return torch.argmax(out, dim=1).numpy()
+        if not self.hysteresis:
+            return torch.argmax(out, dim=1).numpy()
+        if self.previous is None or len(self.previous) != len(states):
+            self.previous = np.full(len(states), NO_INDEX, dtype=np.int64)
+        self.previous = held_choice(out.numpy(), self.previous, self.hysteresis)
+        return self.previous.copy()

@@ -144,6 +144,14 @@ def test_code_running_pickle_is_refused(tmp_path):
         (lambda d: d["plant"].update(substeps=1000, dt=0.01), r"plant: .*control period"),
         (lambda d: d["gains"].update(lqr=[1.0, 2.0]), r"gains.lqr: must be a list of 4"),
         (lambda d: d["gains"].update(sm_phi=0.0), r"gains.sm_phi: must be"),
+        (lambda d: d.update(hysteresis=-0.1), r"hysteresis: must be a finite number from 0 to 100"),
+        (lambda d: d.update(hysteresis=float("nan")), r"hysteresis: must be a finite number"),
+        (lambda d: d.update(hysteresis=True), r"hysteresis: must be a finite number"),
+        (lambda d: d.update(hysteresis="0.25"), r"hysteresis: must be"),
+        (
+            lambda d: d.update(hysteresis=101.0),
+            r"hysteresis: must be a finite number from 0 to 100",
+        ),
         (lambda d: d.update(created="x" * 65), "created: must be a string of at most 64"),
         (lambda d: d["trainer"].update(note="x" * 5000), r"trainer.note: a string of 5000"),
         (lambda d: d["trainer"].update(deep=laughs(9, 1)), "nested deeper than 8"),
@@ -405,3 +413,22 @@ def test_csnn_version_1_file_loads(tmp_path):
     doc["version"] = 1
     sched = load_csnn(save_doc(tmp_path / "v1.pt", doc))
     assert sched.format_version == 1 and sched.digest == content_digest(doc)
+
+
+def test_hysteresis_round_trips_and_is_left_out_at_zero(tmp_path):
+    torch.manual_seed(0)
+    net = c.SchedulerPolicy(hidden=(8,))
+    held = c.save_policy(tmp_path / "held.pt", net, hysteresis=0.25)
+    assert c.load_policy(tmp_path / "held.pt").hysteresis == 0.25
+    assert c.load_policy(tmp_path / "held.pt").scheduler().hysteresis == 0.25
+    plain = c.save_policy(tmp_path / "plain.pt", net)
+    assert "hysteresis" not in plain.to_dict() and held.to_dict()["hysteresis"] == 0.25
+    assert c.load_policy(tmp_path / "plain.pt").hysteresis == 0.0
+    assert held.digest != plain.digest  # the margin is part of what the digest covers
+
+
+def test_a_force_policy_carries_no_hysteresis(tmp_path):
+    net = c.SchedulerPolicy(n_out=1)
+    with pytest.raises(c.ConfigError, match="hysteresis must be 0 for a 'force' policy"):
+        c.save_policy(tmp_path / "f.pt", net, "force", hysteresis=0.5)
+    assert not (tmp_path / "f.pt").exists()

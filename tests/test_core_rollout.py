@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from hostile_files import MODELS
 
 import csched as c
 from csched import metrics
@@ -59,3 +60,34 @@ def test_force_policy_rollout_and_returns(force_policy_file):
     tr = c.rollout(c.benchmark_ics(5), sched, steps=20, weights=c.FORCE_WEIGHTS)
     assert np.all(tr.indices == -1) and np.all(np.abs(tr.forces) <= 4.0)
     assert tr.returns.shape == (5,) and np.all(np.isfinite(tr.returns))
+
+
+def test_held_choice_keeps_the_running_controller_within_the_margin():
+    z = np.array([[0.0, 1.0, 0.9], [0.0, 1.0, 0.5], [2.0, 1.0, 0.0], [0.0, 1.0, 0.9]], np.float32)
+    prev = np.array([2, 2, c.NO_INDEX, 7])
+    assert c.held_choice(z, prev, 0.25).tolist() == [2, 1, 0, 1]  # gap 0.1 held, 0.5 not
+    assert c.held_choice(z, prev, 0.0).tolist() == z.argmax(axis=1).tolist()
+    tie = np.array([[1.0, 1.0, 0.0]], np.float32)
+    assert c.held_choice(tie, np.array([1]), 0.0).tolist() == [0]  # margin 0 is the argmax
+
+
+def test_held_choice_compares_in_float32():
+    # 1 + 2**-24 rounds to 1 in float32: the gap is 0, below any positive margin
+    z = np.array([[1.0 + 2**-24, 1.0, 0.0]])
+    assert c.held_choice(z, np.array([1]), 1e-9).tolist() == [1]
+
+
+def test_a_held_policy_switches_less_and_starts_each_rollout_fresh():
+    art = c.load_policy(MODELS / "dagger.pt")
+    plain = art.scheduler()
+    art.hysteresis = 1.0
+    held = art.scheduler()
+    ics = c.benchmark_ics(40)
+    a, b = c.rollout(ics, plain), c.rollout(ics, held)
+    assert c.switches(b).sum() < c.switches(a).sum()
+    first = b.indices[:, 0]
+    assert np.array_equal(first, a.indices[:, 0])  # step 0: no previous, the plain argmax
+    again = c.rollout(ics, held)  # the same scheduler: its memory does not leak into new episodes
+    assert np.array_equal(again.indices, b.indices)
+    held.reset()
+    assert held.previous is None

@@ -45,7 +45,7 @@ def _paths(doc: dict[str, Any]) -> list[tuple[str, ...]]:
     for key, value in doc.items():
         if isinstance(value, dict):
             out += [(key, sub) for sub in value]
-    out += [("trainer", "new_field"), ("new_top_field",)]
+    out += [("trainer", "new_field"), ("new_top_field",), ("hysteresis",)]
     return out
 
 
