@@ -1,10 +1,13 @@
 """csched runtime: the fixed-step 10 ms loop with deadline measurement and enforcement, its
 statistics, the policy backends (torch, onnxruntime, C) behind one `select(state) -> index`,
-the one plant loop and deadline accounting the SIL shares, and the CAN stack (`.can`).
+the one plant loop and deadline accounting the SIL shares, and the CAN stack (`.can`). A
+backend applies the policy's held selection and remembers its last answer; reset it per run.
 
     loop = FixedStepLoop(period_s=0.01, fallback="hold", max_misses=3)
     backend = make_backend("c", "models/cem.pt")
-    result = loop.run(lambda k: backend.select(read_state()), apply=send_index, duration_s=60)
+    result = loop.run(
+        lambda k: backend.select(read_state()), send_index, duration_s=60, reset=backend.reset
+    )
     print(result.stats(backend.name).table())
 """
 
@@ -15,6 +18,7 @@ from .backends import (
     backend_names,
     make_backend,
     register_backend,
+    reset_backend,
 )
 from .clock import NS_PER_S, Clock, FakeClock, MonotonicClock, wait_until
 from .closed_loop import (
@@ -67,6 +71,7 @@ __all__ = [
     "percentiles_us",
     "realtime_session",
     "register_backend",
+    "reset_backend",
     "resolve_fallback",
     "run_closed_loop",
     "summary_from_arrays",

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+import csched as c
 from csched.artifact import PolicyArtifact
 from csched.export import DEFAULT_PREFIX, CPolicy, build_shared, write_c_header
 
@@ -18,7 +19,8 @@ from .backends import StateLike
 
 
 class CBackend:
-    """`select` through `csched.export.CPolicy`; the library is cached by content hash."""
+    """`select` through `csched.export.CPolicy` (`select_held` with a hysteresis margin, the
+    header's own held selection); the library is cached by content hash."""
 
     name = "c"
 
@@ -41,6 +43,16 @@ class CBackend:
             lib = build_shared(header, prefix, out_dir=work_dir, opt=opt)
         self.library = lib
         self.policy = CPolicy(lib, prefix)
+        self.margin = artifact.hysteresis
+        self.previous = c.NO_INDEX
+
+    def reset(self) -> None:
+        self.previous = c.NO_INDEX
 
     def select(self, state: StateLike) -> int:
-        return self.policy.select(np.asarray(state, dtype=np.float64))
+        """The index (NO_INDEX for a non-finite state, which the next call starts afresh from)."""
+        if self.margin:
+            self.previous = self.policy.select_held(state, self.previous)
+        else:  # the memoryless argmax, as fast as before
+            self.previous = self.policy.select(np.asarray(state, dtype=np.float64))
+        return self.previous

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+import csched as c
 from csched.artifact import PolicyArtifact
 from csched.errors import OperationError
 from csched.export import export_onnx
 
-from .backends import StateLike
+from .backends import StateLike, held_index
 
 
 def single_thread_session(model_path: str | Path) -> ort.InferenceSession:
@@ -30,7 +31,8 @@ def single_thread_session(model_path: str | Path) -> ort.InferenceSession:
 
 
 class OnnxBackend:
-    """`select` by running the `index` output of the raw-state ONNX export."""
+    """`select` by running the `index` output of the raw-state ONNX export; with a hysteresis
+    margin the `logits` output, held by `csched.held_choice` (the graph has no memory)."""
 
     name = "onnx"
 
@@ -45,7 +47,17 @@ class OnnxBackend:
             path = Path(work_dir) / f"{artifact.name}.onnx"
             self.session = single_thread_session(export_onnx(artifact, path, raw_state=True))
         self._state = np.zeros((1, 4), np.float32)
+        self.margin = artifact.hysteresis
+        self.previous = c.NO_INDEX
+
+    def reset(self) -> None:
+        self.previous = c.NO_INDEX
 
     def select(self, state: StateLike) -> int:
         self._state[0] = state
-        return int(self.session.run(["index"], {"state": self._state})[0][0])
+        if self.margin:
+            logits = self.session.run(["logits"], {"state": self._state})[0]
+            self.previous = held_index(logits, self.previous, self.margin)
+        else:  # the graph's own argmax, as fast as before
+            self.previous = int(self.session.run(["index"], {"state": self._state})[0][0])
+        return self.previous

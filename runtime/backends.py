@@ -1,6 +1,8 @@
 """Policy backends: one interface, `select(state) -> controller index`, for torch, onnxruntime and C.
 
-A backend answers for ONE raw state (x, dx, theta, dtheta) at a time, as a 10 ms loop asks.
+A backend answers for ONE raw state (x, dx, theta, dtheta) at a time, as a 10 ms loop asks, and
+applies the artifact's held selection (`csched.held_choice` with `artifact.hysteresis`): it
+remembers the index it returned last and `reset()` forgets it (a new episode or run).
 Backends are found by name in a small registry and imported lazily, so the C or ONNX machinery
 loads only when used; add one with `register_backend`.
 """
@@ -25,13 +27,30 @@ StateLike: TypeAlias = Sequence[float] | np.ndarray
 
 @runtime_checkable
 class Backend(Protocol):
-    """Picks a controller index for one raw state; `name` labels reports."""
+    """Picks a controller index for one raw state; `name` labels reports. With a hysteresis
+    margin the answer depends on the index returned last, which `reset()` forgets."""
 
     name: str
 
     def select(self, state: StateLike) -> int:
         """Controller index (0 SM, 1 VF, 2 LQR) for the state (x, dx, theta, dtheta)."""
         ...
+
+    def reset(self) -> None:
+        """Forget the index returned last: the next `select` is the plain argmax."""
+        ...
+
+
+def reset_backend(backend: object) -> None:
+    """`backend.reset()`, for a backend that has one (a memoryless one registered before held
+    selection may not: it needs none)."""
+    if callable(reset := getattr(backend, "reset", None)):
+        reset()
+
+
+def held_index(logits: np.ndarray, previous: int, margin: float) -> int:
+    """`csched.held_choice` for one state: logits (1, 3) and the index returned last."""
+    return int(c.held_choice(logits, np.array((previous,)), margin)[0])
 
 
 _REGISTRY: dict[str, str] = {
@@ -90,6 +109,11 @@ class TorchBackend:
         self.policy = artifact.policy.eval()
         self.layers = list(self.policy.net)
         self.plant = artifact.plant
+        self.margin = artifact.hysteresis
+        self.previous = c.NO_INDEX
+
+    def reset(self) -> None:
+        self.previous = c.NO_INDEX
 
     def select(self, state: StateLike) -> int:
         obs = c.observe(np.asarray(state, dtype=np.float64).reshape(1, 4), self.plant)
@@ -97,4 +121,8 @@ class TorchBackend:
             h = torch.from_numpy(obs)
             for layer in self.layers:
                 h = layer.forward(h)
-            return int(torch.argmax(h, dim=1))
+            if self.margin:
+                self.previous = held_index(h.numpy(), self.previous, self.margin)
+            else:  # the plain argmax, as fast as before
+                self.previous = int(torch.argmax(h, dim=1))
+            return self.previous

@@ -17,7 +17,7 @@ import numpy as np
 import csched as c
 from csched.errors import ConfigError
 
-from .backends import Backend
+from .backends import Backend, reset_backend
 from .clock import NS_PER_S, Clock, wait_until
 from .loop import FixedStepLoop, LoopResult, Step, TickRecord
 from .plant_loop import EpisodeOutcome, PlantLoop, outcome_of, summary_of
@@ -118,7 +118,10 @@ def run_closed_loop(
 
     The plant's substep is scaled so one plant period equals the loop period. `ics` default to
     the benchmark set; `on_tick` is called after every tick (progress bars); finished episodes
-    leave their outcomes (and trajectories with `keep_trajectories`).
+    leave their outcomes (and trajectories with `keep_trajectories`). The backend is reset at
+    the start of the run and of every episode (a held selection starts each from the plain
+    argmax, as `c.rollout` does); the warm-up's dry `select` is on the state the tick then
+    selects for, and the held rule answers a repeated state the same, so it changes nothing.
     """
     plant = dataclasses.replace(plant, dt=loop.period_ns / NS_PER_S / plant.substeps)
     ics = c.benchmark_ics() if ics is None else ics
@@ -134,9 +137,18 @@ def run_closed_loop(
     )
 
     def apply(k: int, output: int | None, record: TickRecord | None) -> None:
+        finished = len(sim.outcomes)
         sim.advance(output)
+        if len(sim.outcomes) != finished:  # a new episode starts
+            reset_backend(backend)
         if on_tick is not None:
             on_tick(record)
 
-    result = loop.run(timed, apply, duration_s=duration_s, warm=lambda: step(-1))
+    result = loop.run(
+        timed,
+        apply,
+        duration_s=duration_s,
+        warm=lambda: step(-1),
+        reset=lambda: reset_backend(backend),
+    )
     return ClosedLoopResult(result, sim, sim.summary(), inject_every)

@@ -161,18 +161,24 @@ class FixedStepLoop:
         ticks: int | None = None,
         duration_s: float | None = None,
         warm: Callable[[], object] | None = None,
+        reset: Callable[[], object] | None = None,
     ) -> LoopResult:
         """Run `ticks` releases (or `duration_s` worth); the first release is one period from now.
 
         `warm` (untimed) runs after each sleep, before the spin: a dry call of the step there
         reloads the code and weights a 10 ms sleep let go cold (on this VM the first call after
-        a sleep costs ~35 µs instead of ~2 µs for the C backend).
+        a sleep costs ~35 µs instead of ~2 µs for the C backend). `reset` (untimed) runs once
+        before the first release: pass `backend.reset`, so a held selection starts the run
+        from the plain argmax. A fallback output never touches the backend: its memory is the
+        index it answered, used or not.
         """
         if (ticks is None) == (duration_s is None):
             raise ConfigError("give exactly one of ticks or duration_s")
         n_ticks = ticks if ticks is not None else self.ticks_for(duration_s or 0.0)
         if n_ticks < 0:
             raise ConfigError(f"ticks must be >= 0, got {n_ticks}")
+        if reset is not None:
+            reset()
         with realtime_session(self.realtime) as report:
             result = self._run(step, apply, n_ticks, warm)
         result.realtime = report
