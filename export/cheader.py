@@ -1,6 +1,7 @@
-"""The single-file C99 library `<prefix>.h`: observation map, MLP, argmax and the three controller
-laws of docs/model.md §3, weights `static const float` stored input-major. The text is
-`templates/policy.h.j2`; this module turns the policy into the values it needs."""
+"""The single-file C99 library `<prefix>.h`: observation map, MLP, argmax (plain and held, with the
+policy's hysteresis margin) and the three controller laws of docs/model.md §3, weights
+`static const float` stored input-major. The text is `templates/policy.h.j2`; this module turns
+the policy into the values it needs."""
 
 from __future__ import annotations
 
@@ -102,6 +103,7 @@ def generate_c_header(
         n_out=layers[-1].n_out,
         controllers=CONTROLLERS,
         no_index=NO_INDEX,
+        hysteresis=artifact.hysteresis,
         period_us=period_us,
         plant=plant,
         gains=artifact.gains,

@@ -35,6 +35,8 @@ TARGET_OPT = "-Os"
 TARGET_FLAGS = [*CPU_FLAGS, "-std=c99", "-ffunction-sections", "-fdata-sections"]
 CALIBRATION_LOOPS = 200_000
 """The calibration loop runs 2 instructions (subs, bne) per pass."""
+SIZE_ENTRIES = ("step_held", "step")
+"""What the size unit can call: step_held (what a firmware calls, the default) or step."""
 
 
 @dataclass
@@ -56,10 +58,14 @@ class TargetRun:
 
     indices: np.ndarray
     outputs: np.ndarray
-    instructions_per_inference: float
-    size: TargetSize
+    instructions_per_inference: float  # select (step for a force policy)
+    size: TargetSize  # of step_held
     elf_bytes: int
     nonfinite_rows: np.ndarray  # the probes' outputs, rows as in csched.export.nonfinite
+    held_indices: np.ndarray | None  # (N, 4) select_held per previous in HELD_PREVIOUS
+    nonfinite_held_rows: np.ndarray  # the probes' held rows, as in csched.export.nonfinite
+    step_instructions: float  # per step call
+    step_held_instructions: float  # per step_held call, each with the index returned before
 
 
 def missing_tools() -> list[str]:
@@ -68,16 +74,22 @@ def missing_tools() -> list[str]:
 
 
 def target_size(
-    header: str | Path, prefix: str = DEFAULT_PREFIX, opt: str = TARGET_OPT
+    header: str | Path,
+    prefix: str = DEFAULT_PREFIX,
+    opt: str = TARGET_OPT,
+    entry: str = "step_held",
 ) -> TargetSize:
-    """Compile the policy alone for the M4F and read its sections and stack frames."""
+    """Compile the policy alone for the M4F and read its sections and stack frames: what one
+    call of `<prefix>_<entry>` (step_held or step) pulls in."""
     p = check_prefix(prefix)
+    if entry not in SIZE_ENTRIES:
+        raise OperationError(f"entry must be one of {', '.join(SIZE_ENTRIES)}, got {entry!r}")
     with tempfile.TemporaryDirectory(prefix="csched-m4-size-") as tmp:
-        return _size_in(Path(header), p, Path(tmp), opt)
+        return _size_in(Path(header), p, Path(tmp), opt, entry)
 
 
-def _size_in(header: Path, p: str, work: Path, opt: str) -> TargetSize:
-    (work / "size_unit.c").write_text(render("m4_size_unit.c.j2", p=p, P=p.upper()))
+def _size_in(header: Path, p: str, work: Path, opt: str, entry: str) -> TargetSize:
+    (work / "size_unit.c").write_text(render("m4_size_unit.c.j2", p=p, P=p.upper(), entry=entry))
     shutil.copy(header, work / f"{p}.h")
     run_tool(
         [ARM_CC, *TARGET_FLAGS, opt, "-fstack-usage", "-c", "size_unit.c", "-o", "size_unit.o"],
@@ -184,7 +196,7 @@ def run_on_target(
         )
         size = target_size(header, p, opt)
         elf_bytes = (work / "prog.elf").stat().st_size
-    return _parse(out, len(s32), len(probes), size, elf_bytes)
+    return _parse(out, len(s32), len(probes), size, elf_bytes, is_force)
 
 
 def _bits(text: str) -> float:
@@ -192,21 +204,40 @@ def _bits(text: str) -> float:
     return float(struct.unpack(">f", bytes.fromhex(text))[0])
 
 
-def _parse(out: str, n: int, n_probes: int, size: TargetSize, elf_bytes: int) -> TargetRun:
+def _parse(
+    out: str, n: int, n_probes: int, size: TargetSize, elf_bytes: int, is_force: bool
+) -> TargetRun:
     lines = out.splitlines()
-    rows = [line.split() for line in lines if line.startswith("R ")]
-    probes = [line.split() for line in lines if line.startswith("N ")]
-    timing = [line.split() for line in lines if line.startswith("T ")]
-    if len(rows) != n or len(probes) != n_probes or not timing:
+
+    def tagged(tag: str) -> list[list[str]]:
+        return [line.split() for line in lines if line.startswith(tag + " ")]
+
+    rows, held, probes, held_probes, timing = (tagged(t) for t in "RHNMT")
+    n_held = 0 if is_force else n
+    if (
+        len(rows) != n
+        or len(held) != n_held
+        or len(probes) != n_probes
+        or len(held_probes) != n_probes
+        or not timing
+    ):
         raise OperationError(
-            f"the target printed {len(rows)} of {n} results and {len(probes)} of {n_probes} "
-            f"probes; output: {out[:200]!r}"
+            f"the target printed {len(rows)} of {n} results, {len(held)} of {n_held} held "
+            f"results and {len(probes)} and {len(held_probes)} of {n_probes} probes; "
+            f"output: {out[:200]!r}"
         )
     indices = np.array([int(r[2]) for r in rows], np.int64)
     outputs = np.array([[_bits(h) for h in r[3:]] for r in rows], np.float32)
     nonfinite = np.array(
         [[int(r[2]), _bits(r[3]), int(r[4]), *(_bits(h) for h in r[5:])] for r in probes]
     )
-    t_policy, t_cal, loops = (int(v) for v in timing[0][1:])
+    nonfinite_held = np.array(
+        [[_bits(v) if k % 3 == 2 else int(v) for k, v in enumerate(r[2:])] for r in held_probes]
+    )
+    held_indices = None if is_force else np.array([r[2:] for r in held], np.int64)
+    t_policy, t_cal, loops, t_step, t_held = (int(v) for v in timing[0][1:])
     per_tick = 2 * loops / max(t_cal, 1)
-    return TargetRun(indices, outputs, t_policy * per_tick / n, size, elf_bytes, nonfinite)
+    return TargetRun(
+        indices, outputs, t_policy * per_tick / n, size, elf_bytes, nonfinite, held_indices,
+        nonfinite_held, t_step * per_tick / n, t_held * per_tick / n,
+    )  # fmt: skip

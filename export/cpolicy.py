@@ -25,6 +25,13 @@ def _f32(a: np.ndarray, cols: int, what: str) -> np.ndarray:
 
 _F = ctypes.POINTER(ctypes.c_float)
 _I64 = ctypes.POINTER(ctypes.c_int64)
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+def _index32(index: int) -> int:
+    """An index for an int32_t parameter; one outside int32_t is no controller (-1), as in C."""
+    value = int(index)
+    return value if _INT32[0] <= value <= _INT32[1] else -1
 
 
 def _ptr(a: np.ndarray, kind: Any) -> Any:
@@ -51,11 +58,16 @@ class CPolicy:
             )
         self.is_force = not hasattr(self.lib, f"{self.prefix}_ffi_select")
         self.n_out = int(self._fn("n_out", ctypes.c_int32)())
+        self.hysteresis = float(self._fn("hysteresis", ctypes.c_float)())  # <P>_HYSTERESIS
         self._state = np.zeros(4, np.float32)
         self._state_ptr = _ptr(self._state, _F)
         self._u = ctypes.c_float()
         self._select1 = None if self.is_force else self._fn("select", ctypes.c_int32, _F)
+        self._select_held1 = (
+            None if self.is_force else self._fn("select_held", ctypes.c_int32, _F, ctypes.c_int32)
+        )
         self._step1 = self._fn("step", ctypes.c_int32, _F, _F)
+        self._step_held1 = self._fn("step_held", ctypes.c_int32, _F, ctypes.c_int32, _F)
         self._force1 = self._fn("force", ctypes.c_float, ctypes.c_int32, _F)
 
     def _load(self, state: np.ndarray) -> Any:
@@ -94,6 +106,35 @@ class CPolicy:
         if self.is_force:
             raise InputError("a force policy selects no controller; use policy_force_batch")
         return self._map("select_batch", _f32(states, 4, "states"), (), np.int64)
+
+    def select_held(self, state: np.ndarray, previous: int) -> int:
+        """Held selection for one state: the argmax, or `previous` (the index this returned last
+        period, -1 at the start) while the best logit beats its own by less than the margin."""
+        if self._select_held1 is None:
+            raise InputError("a force policy selects no controller; use step or policy_force_batch")
+        return int(self._select_held1(self._load(state), _index32(previous)))
+
+    def select_held_batch(self, states: np.ndarray, previous: np.ndarray | int) -> np.ndarray:
+        """Held indices (N,) int64 for states (N, 4), each row with its own previous index
+        (`previous` (N,) or one for all); one C loop, no memory between rows."""
+        if self.is_force:
+            raise InputError("a force policy selects no controller; use policy_force_batch")
+        s = _f32(states, 4, "states")
+        prev = self._previous(previous, len(s))
+        out = np.empty(len(s), np.int64)
+        self._fn("select_held_batch", None, _F, _I64, ctypes.c_int64, _I64)(
+            _ptr(s, _F), _ptr(prev, _I64), len(s), _ptr(out, _I64)
+        )
+        return out
+
+    @staticmethod
+    def _previous(previous: np.ndarray | int, n: int) -> np.ndarray:
+        prev = np.asarray(previous)
+        if prev.ndim > 1 or (prev.ndim == 1 and len(prev) != n):
+            raise InputError(f"previous must be one index or {n} of them, got shape {prev.shape}")
+        if not np.issubdtype(prev.dtype, np.integer):
+            raise InputError(f"previous must hold integer indices, got {prev.dtype}")
+        return np.ascontiguousarray(np.broadcast_to(prev, (n,)), dtype=np.int64)
 
     def observe_batch(self, states: np.ndarray) -> np.ndarray:
         """The C observation map, (N, 5) float32."""
@@ -135,6 +176,26 @@ class CPolicy:
         u = np.empty(s.shape[0], np.float32)
         self._fn("step_batch", None, _F, ctypes.c_int64, _I64, _F)(
             _ptr(s, _F), s.shape[0], _ptr(idx, _I64), _ptr(u, _F)
+        )
+        return idx, u
+
+    def step_held(self, state: np.ndarray, previous: int) -> tuple[int, float]:
+        """One control period with held selection: (index, force); pass the index it returned
+        last period as `previous` (-1 at the start)."""
+        index = self._step_held1(self._load(state), _index32(previous), ctypes.byref(self._u))
+        return int(index), float(self._u.value)
+
+    def step_held_batch(
+        self, states: np.ndarray, previous: np.ndarray | int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(indices (N,) int64, forces (N,) float32): `step_held` on each row with its own
+        previous index."""
+        s = _f32(states, 4, "states")
+        prev = self._previous(previous, len(s))
+        idx = np.empty(len(s), np.int64)
+        u = np.empty(len(s), np.float32)
+        self._fn("step_held_batch", None, _F, _I64, ctypes.c_int64, _I64, _F)(
+            _ptr(s, _F), _ptr(prev, _I64), len(s), _ptr(idx, _I64), _ptr(u, _F)
         )
         return idx, u
 

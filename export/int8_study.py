@@ -35,12 +35,14 @@ def int8_report(
             return float(np.mean(np.abs(q(at) - f(at)) <= 0.01 * artifact.plant.f_max))
         return float(np.mean(q(at) == f(at)))
 
-    c_diff, c_mism = None, None
+    c_diff, c_mism, c_held = None, None, None
     if c_policy is not None:
         ref = Reference.build(artifact, states, q.logits(states))
         c_out = c_policy.logits_batch(c_policy.observe_batch(states))
         index = None if artifact.action_kind == "force" else c_policy.select_batch(states)
         c_mism, _, _, c_diff = ref.compare(c_out, index)
+        if index is not None:
+            c_held = ref.held(artifact.hysteresis).compare_c(c_policy)[0]
     ics = benchmark_ics()
     q_loop: Scheduler = CScheduler(c_policy, "int8-c") if c_policy is not None else q
     f_loop: Scheduler = CScheduler(float_c_policy, "float-c") if float_c_policy is not None else f
@@ -50,4 +52,5 @@ def int8_report(
     return Int8Report(
         c_diff, c_mism, agreement(states), agreement(visited), len(visited),
         int(summarize(float_traj).failures), int(summarize(int8_traj).failures), len(ics),
+        c_vs_emulation_held_mismatches=c_held,
     )  # fmt: skip

@@ -3,7 +3,8 @@ an inf returns NO_INDEX (for an index) and 0.0f (for a force), on the host and o
 
 A probe's outputs form one row: step index, step force, select index (NO_INDEX for a force
 policy), the policy's own force (0 for an index policy), then `force(k, state)` for
-k = -1 .. N_CONTROLLERS (an invalid index at each end).
+k = -1 .. N_CONTROLLERS (an invalid index at each end). Its held row: for each previous index
+of `HELD_PREVIOUS`, select_held's index (NO_INDEX for a force policy), step_held's index and force.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from csched.params import CONTROLLERS
 
 from .cheader import NO_INDEX
 from .cpolicy import CPolicy
+from .reference import HELD_PREVIOUS
 
 PROBE_BASE = (0.1, -0.2, 0.05, 0.3)
 """The finite values around each probe's one non-finite entry."""
@@ -46,12 +48,20 @@ class NonFiniteCheck:
         return self.violations == 0
 
 
-def violations(rows: np.ndarray) -> int:
-    """Probes whose row (see the module doc) breaks the rule."""
+def _broken(rows: np.ndarray, index_cols: list[int]) -> np.ndarray:
+    """Per row: an index column not NO_INDEX or any other (force) column not exactly 0.0."""
     rows = np.asarray(rows, np.float64)
-    indices_ok = (rows[:, [0, 2]] == NO_INDEX).all(axis=1)
-    forces_ok = (rows[:, [1, 3, *range(4, rows.shape[1])]] == 0.0).all(axis=1)
-    return int((~(indices_ok & forces_ok)).sum())
+    force_cols = [k for k in range(rows.shape[1]) if k not in index_cols]
+    indices_ok = (rows[:, index_cols] == NO_INDEX).all(axis=1)
+    return ~(indices_ok & (rows[:, force_cols] == 0.0).all(axis=1))
+
+
+def violations(rows: np.ndarray, held_rows: np.ndarray | None = None) -> int:
+    """Probes whose row or held row (see the module doc) breaks the rule."""
+    broken = _broken(rows, [0, 2])
+    if held_rows is not None:
+        broken |= _broken(held_rows, [k for k in range(3 * len(HELD_PREVIOUS)) if k % 3 != 2])
+    return int(broken.sum())
 
 
 def host_rows(c_policy: CPolicy, states: np.ndarray) -> np.ndarray:
@@ -65,7 +75,21 @@ def host_rows(c_policy: CPolicy, states: np.ndarray) -> np.ndarray:
     return np.column_stack([index, force, chosen, own, *laws])
 
 
+def host_held_rows(c_policy: CPolicy, states: np.ndarray) -> np.ndarray:
+    """The probes' held rows of the compiled library on this machine."""
+    cols: list[np.ndarray] = []
+    for previous in HELD_PREVIOUS:
+        chosen = (
+            np.full(len(states), NO_INDEX)
+            if c_policy.is_force
+            else c_policy.select_held_batch(states, previous)
+        )
+        cols += [chosen, *c_policy.step_held_batch(states, previous)]
+    return np.column_stack(cols)
+
+
 def host_check(c_policy: CPolicy) -> NonFiniteCheck:
     """The rule checked through ctypes on the host build."""
     states = nonfinite_states()
-    return NonFiniteCheck(len(states), violations(host_rows(c_policy, states)))
+    held = host_held_rows(c_policy, states)
+    return NonFiniteCheck(len(states), violations(host_rows(c_policy, states), held))

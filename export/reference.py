@@ -10,14 +10,21 @@ bound grows with the sums the hardware rounds.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from csched.artifact import PolicyArtifact
 from csched.observation import observe
+from csched.params import CONTROLLERS
+from csched.schedulers import held_choice
 
+from .cheader import NO_INDEX
 from .weights import dense_layers
+
+if TYPE_CHECKING:
+    from .cpolicy import CPolicy
 
 TIE_GAP = 1e-5
 """A state whose top-two outputs differ by less than this x scale is a tie (either index is right)."""
@@ -25,6 +32,9 @@ LOGIT_TOL = 1e-4
 """Largest allowed output difference, x scale."""
 FORCE_TOL = 1e-4
 """Largest allowed force difference [N] (x scale for a force policy's own force)."""
+HELD_PREVIOUS = (NO_INDEX, *range(len(CONTROLLERS)))
+"""The previous indices held selection is checked with on every state: none (an episode's
+start), SM, VF and LQR."""
 INT8_AGREEMENT_GOAL = 0.995
 """Index agreement of int8 with float on the benchmark trajectories (reported against)."""
 INT8_FAILURE_GOAL = 1.0
@@ -74,6 +84,24 @@ class Reference:
     def index(self) -> np.ndarray:
         return np.argmax(self.outputs, axis=1)
 
+    def held(self, margin: float) -> Held:
+        """`held_choice` on the float32 outputs for every state x previous in HELD_PREVIOUS."""
+        k = len(HELD_PREVIOUS)
+        previous = np.repeat(np.array(HELD_PREVIOUS, np.int64), len(self.outputs))
+        z = np.tile(self.outputs.astype(np.float32), (k, 1))
+        index = held_choice(z, previous, margin)
+        best = np.argmax(z, axis=1)
+        rows = np.arange(len(z))
+        valid = (previous >= 0) & (previous < z.shape[1])
+        gap = z[rows, best].astype(np.float64) - z[rows, np.where(valid, previous, best)]
+        # a gap within the tie width of the margin may fall on either side of it in another backend
+        near = valid & (previous != best)
+        near &= np.abs(gap - np.float32(margin)) < TIE_GAP * np.tile(self.scale, k)
+        kept = int((index != best).sum())
+        return Held(
+            np.tile(self.states, (k, 1)), previous, index, np.tile(self.ties, k) | near, kept
+        )
+
     def compare(self, out: np.ndarray, index: np.ndarray | None) -> tuple[int, int, float, float]:
         """(mismatches outside ties, inside ties, max |diff|, max |diff| / scale)."""
         diff = np.abs(np.asarray(out, np.float64) - self.outputs).max(axis=1)
@@ -82,3 +110,28 @@ class Reference:
             wrong = np.asarray(index) != self.index()
             mism, tie_mism = int((wrong & ~self.ties).sum()), int((wrong & self.ties).sum())
         return mism, tie_mism, float(diff.max()), float((diff / self.scale).max())
+
+
+@dataclass
+class Held:
+    """The held-selection reference: each verification state paired with each previous index."""
+
+    states: np.ndarray  # (4N, 4): the verification states, once per previous index
+    previous: np.ndarray  # (4N,)
+    index: np.ndarray  # (4N,) held_choice on torch's float32 logits
+    ties: np.ndarray  # (4N,) an argmax tie, or a gap within TIE_GAP x scale of the margin
+    kept: int  # pairs where the margin keeps the previous controller (index != argmax)
+
+    def compare(self, index: np.ndarray) -> tuple[int, int]:
+        """(mismatches outside held ties, inside them)."""
+        wrong = np.asarray(index) != self.index
+        return int((wrong & ~self.ties).sum()), int((wrong & self.ties).sum())
+
+    def compare_c(self, c_policy: CPolicy) -> tuple[int, int]:
+        """`compare` for the compiled header's `select_held` on every pair."""
+        return self.compare(c_policy.select_held_batch(self.states, self.previous))
+
+    def outputs_compare(self, logits: np.ndarray, margin: float) -> tuple[int, int]:
+        """`compare` for a backend that gives logits only (the caller applies the rule)."""
+        z = np.tile(np.asarray(logits, np.float32), (len(HELD_PREVIOUS), 1))
+        return self.compare(held_choice(z, self.previous, margin))

@@ -23,11 +23,14 @@ class BackendRow:
     max_scaled_diff: float  # must be <= LOGIT_TOL
     max_force_diff: float | None  # N; None where the backend computes no force
     force_scale: float = 1.0  # the force limit is FORCE_TOL x this (a force policy's scale)
+    held_mismatches: int | None = None  # held selection, state x previous pairs outside ties
+    held_tie_mismatches: int | None = None  # inside held ties: reported, allowed
 
     @property
     def passed(self) -> bool:
         return (
             self.index_mismatches == 0
+            and not self.held_mismatches
             and self.max_scaled_diff <= LOGIT_TOL
             and (self.max_force_diff is None or self.max_force_diff <= FORCE_TOL * self.force_scale)
         )
@@ -46,6 +49,7 @@ class Int8Report:
     int8_failures: int
     episodes: int
     flash_bytes: dict[str, int] = field(default_factory=dict)
+    c_vs_emulation_held_mismatches: int | None = None  # held selection, outside held ties
 
     @property
     def failure_points(self) -> float:
@@ -53,11 +57,17 @@ class Int8Report:
         return 100.0 * (self.int8_failures - self.float_failures) / self.episodes
 
     @property
-    def passed(self) -> bool:
-        c_ok = self.c_vs_emulation_scaled_diff is None or (
-            self.c_vs_emulation_scaled_diff <= LOGIT_TOL and self.c_vs_emulation_mismatches == 0
+    def c_passed(self) -> bool:
+        """The int8 C matches its emulation (True when no C was checked)."""
+        return self.c_vs_emulation_scaled_diff is None or (
+            self.c_vs_emulation_scaled_diff <= LOGIT_TOL
+            and self.c_vs_emulation_mismatches == 0
+            and not self.c_vs_emulation_held_mismatches
         )
-        return c_ok and self.failure_points <= INT8_FAILURE_GOAL
+
+    @property
+    def passed(self) -> bool:
+        return self.c_passed and self.failure_points <= INT8_FAILURE_GOAL
 
 
 @dataclass
@@ -70,17 +80,31 @@ class TargetCheck:
     tie_mismatches: int
     max_output_diff: float
     max_scaled_diff: float
-    instructions_per_inference: float
-    flash: int
+    instructions_per_inference: float  # select (step for a force policy)
+    flash: int  # flash, text, rodata and stack: what one step_held call pulls in
     text: int
     rodata: int
     stack: int
     nonfinite: NonFiniteCheck
+    held_mismatches: int | None = None  # held selection, state x previous pairs outside ties
+    held_tie_mismatches: int | None = None
+    step_instructions: float | None = None  # per step call
+    step_held_instructions: float | None = None  # per step_held call, the firmware's own chain
 
     @property
     def passed(self) -> bool:
         parity = self.index_mismatches == 0 and self.max_scaled_diff <= LOGIT_TOL
-        return parity and self.nonfinite.passed
+        return parity and not self.held_mismatches and self.nonfinite.passed
+
+
+@dataclass
+class HeldSummary:
+    """The held-selection check: every verification state with each previous index."""
+
+    hysteresis: float  # the policy's margin (float32 value)
+    pairs: int  # state x previous pairs checked
+    kept: int  # pairs where the margin keeps the previous controller (held != argmax)
+    ties: int  # argmax ties or logit gaps within TIE_GAP x scale of the margin
 
 
 @dataclass
@@ -101,6 +125,7 @@ class VerifySummary:
     target: TargetCheck | None = None
     notes: list[str] = field(default_factory=list)
     digest: str = ""  # the policy's content digest as loaded (weights + metadata), if known
+    held: HeldSummary | None = None  # index policies
 
     @property
     def passed(self) -> bool:
@@ -132,12 +157,17 @@ class VerifySummary:
             f"{f', digest {self.digest[:16]}' if self.digest else ''}): "
             f"{self.states} states ({self.edge_states} edge cases), {self.ties} ties "
             f"(top-two gap < {TIE_GAP:g} x scale); scale <= {self.max_scale:.3g}",
-            f"{'backend':<22}{'index mism.':>12}{'tie mism.':>10}{'max ' + out + ' diff':>17}"
-            f"{'/ scale':>10}{'max force diff':>16}  result",
         ]
+        if self.held is not None:
+            lines.append(_held_line(self.held))
+        lines.append(
+            f"{'backend':<22}{'index mism.':>12}{'tie mism.':>10}{'held mism.':>11}"
+            f"{'max ' + out + ' diff':>17}{'/ scale':>10}{'max force diff':>16}  result"
+        )
         for r in self.rows:
             lines.append(
                 f"{r.backend:<22}{r.index_mismatches:>12}{r.tie_mismatches:>10}"
+                f"{_held_cell(r.held_mismatches, r.held_tie_mismatches):>11}"
                 f"{r.max_output_diff:>17.2e}{r.max_scaled_diff:>10.2e}"
                 f"{'-' if r.max_force_diff is None else f'{r.max_force_diff:.2e}':>16}"
                 f"  {'ok' if r.passed else 'FAIL'}"
@@ -154,19 +184,31 @@ class VerifySummary:
             lines += _int8_lines(self.int8)
         if self.target is not None:
             t = self.target
+            held = (
+                ""
+                if t.held_mismatches is None
+                else f", {t.held_mismatches} held mismatches ({t.held_tie_mismatches} in ties) "
+                f"on {4 * t.states} state x previous pairs"
+            )
+            steps = (
+                ""
+                if t.step_instructions is None or t.step_held_instructions is None
+                else f", {t.step_instructions:.0f} per step, {t.step_held_instructions:.0f} per "
+                "step_held"
+            )
             lines.append(
                 f"Cortex-M4F (QEMU {MACHINE_NAME}, {t.header}): {t.states} states, "
-                f"{t.index_mismatches} index mismatches ({t.tie_mismatches} in ties), max {out} "
-                f"diff {t.max_output_diff:.2e} ({t.max_scaled_diff:.2e} x scale); "
-                f"{t.instructions_per_inference:.0f} instructions per inference; flash {t.flash} B "
-                f"(text {t.text} + rodata {t.rodata}), stack {t.stack} B  "
-                f"{'ok' if t.passed else 'FAIL'}"
+                f"{t.index_mismatches} index mismatches ({t.tie_mismatches} in ties){held}, max "
+                f"{out} diff {t.max_output_diff:.2e} ({t.max_scaled_diff:.2e} x scale); "
+                f"{t.instructions_per_inference:.0f} instructions per inference{steps}; "
+                f"step_held: flash {t.flash} B (text {t.text} + rodata {t.rodata}), stack "
+                f"{t.stack} B  {'ok' if t.passed else 'FAIL'}"
             )
             lines.append(_nonfinite_line(t.nonfinite, "Cortex-M4F"))
         lines += self.notes
         lines.append(
             f"limits: {out} diff <= {LOGIT_TOL:g} x scale, force diff <= {FORCE_TOL:g} N, "
-            "no index mismatch outside ties"
+            "no index or held mismatch outside ties"
         )
         lines.append("PASSED" if self.passed else "FAILED")
         return "\n".join(lines)
@@ -174,19 +216,38 @@ class VerifySummary:
 
 def _nonfinite_line(check: NonFiniteCheck, where: str) -> str:
     return (
-        f"{where}, {check.probes} NaN/inf states: NO_INDEX and 0.0 N from step, select and "
-        f"force; {check.violations} violations  {'ok' if check.passed else 'FAIL'}"
+        f"{where}, {check.probes} NaN/inf states: NO_INDEX and 0.0 N from step, select, their "
+        f"held forms and force; {check.violations} violations  {'ok' if check.passed else 'FAIL'}"
     )
+
+
+def _held_line(held: HeldSummary) -> str:
+    return (
+        f"held selection: hysteresis {held.hysteresis:g}, {held.pairs} state x previous pairs "
+        f"(previous NO_INDEX, SM, VF, LQR); the margin keeps the previous controller in "
+        f"{held.kept}; {held.ties} held ties (argmax ties, gaps within {TIE_GAP:g} x scale of "
+        "the margin)"
+    )
+
+
+def _held_cell(mismatches: int | None, ties: int | None) -> str:
+    if mismatches is None:
+        return "-"
+    return f"{mismatches}" if not ties else f"{mismatches} (+{ties})"
 
 
 def _int8_lines(q: Int8Report) -> list[str]:
     lines = []
     if q.c_vs_emulation_scaled_diff is not None:
-        c_ok = q.c_vs_emulation_scaled_diff <= LOGIT_TOL and q.c_vs_emulation_mismatches == 0
-        ok = "ok" if c_ok else "FAIL"
+        ok = "ok" if q.c_passed else "FAIL"
+        held = (
+            ""
+            if q.c_vs_emulation_held_mismatches is None
+            else f", {q.c_vs_emulation_held_mismatches} held mismatches outside ties"
+        )
         lines.append(
             f"int8 C vs numpy emulation: max diff {q.c_vs_emulation_scaled_diff:.2e} x scale, "
-            f"{q.c_vs_emulation_mismatches} index mismatches outside ties  {ok}"
+            f"{q.c_vs_emulation_mismatches} index mismatches outside ties{held}  {ok}"
         )
     goal = "goal met" if q.agreement_on_benchmark >= INT8_AGREEMENT_GOAL else "below goal"
     loop = "ok" if q.failure_points <= INT8_FAILURE_GOAL else "FAIL"

@@ -1,7 +1,8 @@
 """Parity proof: torch vs onnxruntime vs the compiled C (and the Cortex-M4F) on the parity states.
 
 Index agreement must be 100 % outside ties, outputs within LOGIT_TOL x scale, forces within
-FORCE_TOL (see `reference`). The int8 header is checked against its numpy emulation and reported
+FORCE_TOL (see `reference`). Held selection (the policy's hysteresis margin) must agree with
+`csched.held_choice` on torch's logits for every state x previous index, outside held ties. The int8 header is checked against its numpy emulation and reported
 against the float policy, in closed loop too (`int8_study`).
 """
 
@@ -21,7 +22,7 @@ from .cpolicy import CPolicy
 from .int8_study import int8_report
 from .nonfinite import NonFiniteCheck, host_check, violations
 from .reference import Reference
-from .reports import BackendRow, TargetCheck, VerifySummary
+from .reports import BackendRow, HeldSummary, TargetCheck, VerifySummary
 from .states import N_STATES, VERIFY_SEED, verification_states
 from .weights import NumpyScheduler, source_sha256
 
@@ -79,15 +80,22 @@ def target_check(
 ) -> TargetCheck:
     """Run `header` on the Cortex-M4F for `states`; compare with torch (or the int8 emulation)."""
     run = run_on_target(header, states, prefix, work_dir)
-    nonfinite = NonFiniteCheck(len(run.nonfinite_rows), violations(run.nonfinite_rows))
+    nonfinite = NonFiniteCheck(
+        len(run.nonfinite_rows), violations(run.nonfinite_rows, run.nonfinite_held_rows)
+    )
     emulated = NumpyScheduler(artifact, int8=True).logits(states) if int8 else None
     ref = Reference.build(artifact, states, emulated)
     index = run.indices if artifact.action_kind == "index" else None
     mism, tie_mism, diff, scaled = ref.compare(run.outputs, index)
+    held_mism = held_tie_mism = None
+    if run.held_indices is not None:  # columns: previous = HELD_PREVIOUS, as Held's blocks
+        held = ref.held(artifact.hysteresis)
+        held_mism, held_tie_mism = held.compare(run.held_indices.T.ravel())
     sz = run.size
     return TargetCheck(
         Path(header).name, len(states), mism, tie_mism, diff, scaled,
         run.instructions_per_inference, sz.flash, sz.text, sz.rodata, sz.stack, nonfinite,
+        held_mism, held_tie_mism, run.step_instructions, run.step_held_instructions,
     )  # fmt: skip
 
 
@@ -112,25 +120,32 @@ def verify(
     ref = Reference.build(artifact, states)
     force_kind = artifact.action_kind == "force"
     f_max = artifact.plant.f_max
+    margin = artifact.hysteresis
+    held = None if force_kind else ref.held(margin)
     rows: list[BackendRow] = []
     for path in onnx_paths:
         name, outs = _onnx_outputs(Path(path), ref)
         label = f"onnxruntime ({name})"
-        if force_kind:
+        if held is None:
             rows.append(_force_row(label, ref, outs[0][:, 0], f_max))
-        else:
-            rows.append(BackendRow(label, len(states), *ref.compare(outs[0], outs[1]), None))
+        else:  # the runtime applies the rule to the ONNX logits: held_choice, as checked here
+            row = BackendRow(label, len(states), *ref.compare(outs[0], outs[1]), None)
+            row.held_mismatches, row.held_tie_mismatches = held.outputs_compare(outs[0], margin)
+            rows.append(row)
     controller_diff, nonfinite = None, None
     if c_policy is not None:
         c_out = c_policy.logits_batch(c_policy.observe_batch(states))
         index, force = c_policy.step_batch(states)
-        if force_kind:
+        if held is None:
             rows.append(_force_row("C (gcc, ctypes)", ref, force, f_max, c_out))
         else:
             keep = ~ref.ties
             py_force = controller_force(states, ref.index(), artifact.gains, artifact.plant)
             fd = float(np.abs(force[keep] - py_force[keep]).max()) if keep.any() else 0.0
-            rows.append(BackendRow("C (gcc, ctypes)", len(states), *ref.compare(c_out, index), fd))
+            h_mism, h_tie = held.compare_c(c_policy)
+            row = BackendRow("C (gcc, ctypes)", len(states), *ref.compare(c_out, index), fd)
+            row.held_mismatches, row.held_tie_mismatches = h_mism, h_tie
+            rows.append(row)
         controller_diff = _controller_diff(c_policy, artifact, states)
         nonfinite = host_check(c_policy)
     report = None
@@ -141,8 +156,13 @@ def verify(
         pick = np.r_[np.arange(min(target_states, n_states)), np.arange(n_states, len(states))]
         is_int8 = int8 or int8_c_policy is not None
         target = target_check(artifact, Path(target_header), target_prefix, is_int8, states[pick])
+    held_summary = None
+    if held is not None:
+        held_summary = HeldSummary(
+            float(np.float32(margin)), len(held.index), held.kept, int(held.ties.sum())
+        )
     return VerifySummary(
         artifact.name, source_sha256(artifact), artifact.action_kind, len(states),
         len(states) - n_states, int(ref.ties.sum()), float(ref.scale.max()), rows,
-        controller_diff, nonfinite, report, target, digest=artifact.digest,
+        controller_diff, nonfinite, report, target, digest=artifact.digest, held=held_summary,
     )  # fmt: skip

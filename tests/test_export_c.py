@@ -155,8 +155,8 @@ def test_header_meets_the_firmware_bar(built, kind):
     prototypes = dict(
         (name, ret) for ret, name in re.findall(rf"^{P}_API (\w+) (\w+)\(.*\);$", api, re.M)
     )
-    expected = {"state_is_finite", "observe", "logits", "force", "step"} | (
-        {"policy_force"} if kind == "force" else {"select"}
+    expected = {"state_is_finite", "observe", "logits", "force", "step", "step_held"} | (
+        {"policy_force"} if kind == "force" else {"select", "select_held"}
     )
     assert {n.removeprefix(f"{p}_") for n in prototypes} == expected
     for name, ret in prototypes.items():

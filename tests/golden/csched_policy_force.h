@@ -17,9 +17,13 @@
  * Define the macro before the first include of the header in that file. Only <math.h>,
  * <stdint.h> and <string.h>; no malloc, no mutable globals, no recursion; link with -lm.
  *
- * Once per control period (CSCHED_POLICY_PERIOD_US microseconds):
+ * Once per control period (CSCHED_POLICY_PERIOD_US microseconds), passing the index it returned last
+ * (held selection with the margin CSCHED_POLICY_HYSTERESIS; the firmware keeps `last`):
+ *     int32_t last = CSCHED_POLICY_NO_INDEX;   (at the start, and again at every new episode)
+ *     ...
  *     float u;
- *     const int32_t index = csched_policy_step(state, &u);   (then apply the force u to the cart)
+ *     last = csched_policy_step_held(state, last, &u);   (then apply the force u to the cart)
+ * csched_policy_step(state, &u) is the memoryless argmax (csched_policy_step_held with a margin of 0).
  *
  * Conventions (docs/model.md §1, §2), SI units, float32:
  *   state[0] x       cart position [m]; 0 = track centre, positive toward +x
@@ -36,7 +40,8 @@
  * Non-finite input: if any of the four state values is NaN or +-inf, or the computation
  * overflows to a non-finite value (possible only far outside the plant's range),
  * csched_policy_step sets *force = 0.0f, and csched_policy_policy_force and csched_policy_force return 0.0f
- * (csched_policy_step always returns CSCHED_POLICY_NO_INDEX: a force policy selects no controller).
+ * (csched_policy_step always returns CSCHED_POLICY_NO_INDEX: a force policy selects no controller;
+ * csched_policy_step_held is csched_policy_step).
  * No function returns a NaN or infinite force.
  * The checks test the float's bits, so they hold under -ffast-math too.
  */
@@ -65,6 +70,7 @@ extern "C" {
 #define CSCHED_POLICY_VF 1
 #define CSCHED_POLICY_LQR 2
 #define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, or a non-finite state */
+#define CSCHED_POLICY_HYSTERESIS 0.0f /* held-selection margin on the logits (csched_policy_select_held); 0.0f: the plain argmax */
 
 /* Timing and limits of the source plant (docs/model.md §2). */
 #define CSCHED_POLICY_PERIOD_US 10000 /* control period [us]: call csched_policy_step once per period */
@@ -138,6 +144,16 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
  * @return CSCHED_POLICY_NO_INDEX (a force policy selects no controller)
  */
 CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force);
+
+/**
+ * One control period with held selection: the same as csched_policy_step (a force policy selects no controller, so there is nothing to hold).
+ * Call it with the index it returned at the previous period (CSCHED_POLICY_NO_INDEX at the start).
+ * @param[in]  state     x [m], dx [m/s], theta [rad], dtheta [rad/s]
+ * @param[in]  previous  the index returned last period, or CSCHED_POLICY_NO_INDEX
+ * @param[out] force     the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
+ * @return CSCHED_POLICY_NO_INDEX (a force policy selects no controller)
+ */
+CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force);
 
 #ifdef __cplusplus
 }
@@ -347,6 +363,12 @@ CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force)
 {
     *force = csched_policy_policy_force(state);
     return CSCHED_POLICY_NO_INDEX;
+}
+
+CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force)
+{
+    (void)previous;
+    return csched_policy_step(state, force);
 }
 
 #ifdef __cplusplus

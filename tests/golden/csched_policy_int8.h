@@ -17,9 +17,13 @@
  * Define the macro before the first include of the header in that file. Only <math.h>,
  * <stdint.h> and <string.h>; no malloc, no mutable globals, no recursion; link with -lm.
  *
- * Once per control period (CSCHED_POLICY_PERIOD_US microseconds):
+ * Once per control period (CSCHED_POLICY_PERIOD_US microseconds), passing the index it returned last
+ * (held selection with the margin CSCHED_POLICY_HYSTERESIS; the firmware keeps `last`):
+ *     int32_t last = CSCHED_POLICY_NO_INDEX;   (at the start, and again at every new episode)
+ *     ...
  *     float u;
- *     const int32_t index = csched_policy_step(state, &u);   (then apply the force u to the cart)
+ *     last = csched_policy_step_held(state, last, &u);   (then apply the force u to the cart)
+ * csched_policy_step(state, &u) is the memoryless argmax (csched_policy_step_held with a margin of 0).
  *
  * Conventions (docs/model.md §1, §2), SI units, float32:
  *   state[0] x       cart position [m]; 0 = track centre, positive toward +x
@@ -36,7 +40,8 @@
  * Non-finite input: if any of the four state values is NaN or +-inf, or the computation
  * overflows to a non-finite value (possible only far outside the plant's range),
  * csched_policy_step returns CSCHED_POLICY_NO_INDEX and sets *force = 0.0f, csched_policy_select returns
- * CSCHED_POLICY_NO_INDEX and csched_policy_force returns 0.0f.
+ * CSCHED_POLICY_NO_INDEX and csched_policy_force returns 0.0f; csched_policy_step_held and csched_policy_select_held
+ * do the same, whatever the previous index.
  * No function returns a NaN or infinite force.
  * The checks test the float's bits, so they hold under -ffast-math too.
  */
@@ -65,6 +70,7 @@ extern "C" {
 #define CSCHED_POLICY_VF 1
 #define CSCHED_POLICY_LQR 2
 #define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, or a non-finite state */
+#define CSCHED_POLICY_HYSTERESIS 0.0f /* held-selection margin on the logits (csched_policy_select_held); 0.0f: the plain argmax */
 
 /* Timing and limits of the source plant (docs/model.md §2). */
 #define CSCHED_POLICY_PERIOD_US 10000 /* control period [us]: call csched_policy_step once per period */
@@ -125,6 +131,19 @@ CSCHED_POLICY_API void csched_policy_logits(const float obs[CSCHED_POLICY_N_OBS]
 CSCHED_POLICY_API int32_t csched_policy_select(const float state[4]);
 
 /**
+ * Held selection: the controller the policy picks, keeping `previous` unless the best logit
+ * exceeds previous's by at least CSCHED_POLICY_HYSTERESIS. With a = the argmax (csched_policy_select's
+ * index) and z the logits: returns previous if 0 <= previous < CSCHED_POLICY_N_CONTROLLERS and
+ * z[a] - z[previous] < CSCHED_POLICY_HYSTERESIS (float32), else a. With a margin of 0 it is a.
+ * @param[in] state     x [m], dx [m/s], theta [rad], dtheta [rad/s]
+ * @param[in] previous  the index this function returned at the previous period of the same
+ *                      episode; CSCHED_POLICY_NO_INDEX (or any value outside 0..2) gives the argmax
+ * @return CSCHED_POLICY_SM (0), CSCHED_POLICY_VF (1) or CSCHED_POLICY_LQR (2);
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state
+ */
+CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_t previous);
+
+/**
  * Force of controller `index`, clipped to +-CSCHED_POLICY_F_MAX.
  * @param[in] index  CSCHED_POLICY_SM, CSCHED_POLICY_VF or CSCHED_POLICY_LQR; any other value gives 0.0f
  * @param[in] state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
@@ -139,6 +158,16 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
  * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
  */
 CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force);
+
+/**
+ * One control period with held selection: csched_policy_select_held, then the clipped force of that controller.
+ * Call it with the index it returned at the previous period (CSCHED_POLICY_NO_INDEX at the start).
+ * @param[in]  state     x [m], dx [m/s], theta [rad], dtheta [rad/s]
+ * @param[in]  previous  the index returned last period, or CSCHED_POLICY_NO_INDEX
+ * @param[out] force     the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
+ * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
+ */
+CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force);
 
 #ifdef __cplusplus
 }
@@ -349,15 +378,13 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
     return u;
 }
 
-CSCHED_POLICY_API int32_t csched_policy_select(const float state[4])
+/* Logits of a finite state and their argmax (the lowest index wins a tie); NO_INDEX if a logit
+ * is not finite. */
+static inline int32_t csched_policy_argmax(const float state[4], float logits[CSCHED_POLICY_N_OUT])
 {
     float obs[CSCHED_POLICY_N_OBS];
-    float logits[CSCHED_POLICY_N_OUT];
     int32_t k;
     int32_t best = 0;
-    if (!csched_policy_state_is_finite(state)) {
-        return CSCHED_POLICY_NO_INDEX;
-    }
     csched_policy_observe(state, obs);
     csched_policy_logits(obs, logits);
     for (k = 0; k < CSCHED_POLICY_N_OUT; ++k) {
@@ -371,14 +398,49 @@ CSCHED_POLICY_API int32_t csched_policy_select(const float state[4])
     return best;
 }
 
-CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force)
+CSCHED_POLICY_API int32_t csched_policy_select(const float state[4])
 {
-    const int32_t index = csched_policy_select(state);
+    float logits[CSCHED_POLICY_N_OUT];
+    if (!csched_policy_state_is_finite(state)) {
+        return CSCHED_POLICY_NO_INDEX;
+    }
+    return csched_policy_argmax(state, logits);
+}
+
+CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_t previous)
+{
+    float logits[CSCHED_POLICY_N_OUT];
+    int32_t best;
+    if (!csched_policy_state_is_finite(state)) {
+        return CSCHED_POLICY_NO_INDEX;
+    }
+    best = csched_policy_argmax(state, logits);
+    if (best != CSCHED_POLICY_NO_INDEX && previous >= 0 && previous < CSCHED_POLICY_N_CONTROLLERS
+        && logits[best] - logits[previous] < CSCHED_POLICY_HYSTERESIS) {
+        return previous;
+    }
+    return best;
+}
+
+/* The clipped force of controller `index` in *force and the index; NO_INDEX and 0.0f if there
+ * is none (NO_INDEX given, or the law gave no finite value). */
+static inline int32_t csched_policy_apply(int32_t index, const float state[4], float *force)
+{
     if (index == CSCHED_POLICY_NO_INDEX || !csched_policy_law(index, state, force)) {
         *force = 0.0f;
         return CSCHED_POLICY_NO_INDEX;
     }
     return index;
+}
+
+CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force)
+{
+    return csched_policy_apply(csched_policy_select(state), state, force);
+}
+
+CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force)
+{
+    return csched_policy_apply(csched_policy_select_held(state, previous), state, force);
 }
 
 #ifdef __cplusplus
