@@ -10,6 +10,7 @@ import tomllib
 import numpy as np
 import pytest
 import torch
+from hostile_files import MODELS
 
 import csched as c
 from csched.evaluation import OracleScheduler
@@ -213,3 +214,17 @@ def test_a_signal_ends_the_run_like_a_stop_reason_and_keeps_the_best_validated_n
     assert best is not None
     for name, weights in tr.policy.state_dict().items():
         torch.testing.assert_close(weights, best["payload"][name], rtol=0, atol=0)
+
+
+def test_the_network_is_validated_and_saved_with_its_held_selection(tmp_path):
+    tr = DAggerTrainer(dagger_config(hysteresis=1.5))
+    tr.policy.load_state_dict(c.load_policy(MODELS / "dagger.pt").policy.state_dict())
+    val = tr.validate()  # a network that switches, so held and plain differ
+    held = c.summarize(c.rollout(tr.validation_set, tr.scheduler(held=True)))
+    plain = c.summarize(c.rollout(tr.validation_set, tr.scheduler()))
+    assert val["val_switches"] == pytest.approx(held.switches_per_episode)
+    assert held.switches_per_episode < plain.switches_per_episode
+    art = c.load_policy(tr.save(tmp_path / "held.pt"))
+    assert art.hysteresis == 1.5 and art.trainer["config"]["dagger"]["hysteresis"] == 1.5
+    zero = DAggerTrainer(dagger_config(hysteresis=0.0))
+    assert c.load_policy(zero.save(tmp_path / "plain.pt")).hysteresis == 0.0

@@ -295,8 +295,11 @@ class DAggerSettings:
     reference_switches: float = setting(4.0, "float", "keep first the networks that hold the "
                                         "reference IC (theta0 = 0.5 rad) within this many "
                                         "switches", flag="--reference-switches", low=0)  # fmt: skip
-    oracle_replan: int = setting(25, "int", "oracle: control steps between decisions (labels "
-                                 "from plans held 25-75 steps are decisive, see docs)", low=1)  # fmt: skip
+    hysteresis: float = setting(0.25, "float", "held-selection margin the network is validated "
+                                "and saved with (c.held_choice; 0: the plain argmax)",
+                                flag="--hysteresis", low=0, high=100)  # fmt: skip
+    oracle_replan: int = setting(10, "int", "oracle: control steps between decisions (the "
+                                 "evaluation's oracle, see docs)", low=1)  # fmt: skip
     oracle_holds: int = setting(3, "int", "oracle: longest hold, in replan units", low=0)
     oracle_bases: str = setting("vf,lqr", "str", "oracle: what a plan ends with",
                                 choices=("vf,lqr", "heuristic,vf,lqr"))  # fmt: skip

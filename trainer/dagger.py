@@ -4,10 +4,12 @@ search), add them to the data set, refit the network by cross-entropy, repeat (R
 Bagnell, AISTATS 2011). No heuristic warm start: iteration 1 rolls out the fresh random network
 (or the oracle itself, `first = "oracle"`). An optional CEM fine-tune follows.
 
-Two choices keep the distilled network from chattering (docs/training.md, DAgger): the oracle
-plans in 25-step holds ending in VF or LQR, whose first actions are decisive where the 10-step
-search's flip between near-equal plans; and every minibatch's observations get Gaussian noise
-(`noise`), so a label holds for a neighbourhood and the decision boundaries are smooth.
+Two choices keep the distilled network from chattering (docs/training.md, DAgger): it is
+validated, kept and saved with a held selection (`hysteresis`, `csched.held_choice`: the running
+controller stays until another's logit beats it by the margin), since a memoryless argmax slides
+along the boundaries between near-equal controllers; and every minibatch's observations get
+Gaussian noise (`noise`), so a label holds for a neighbourhood and the boundaries are smooth.
+The states to label are gathered with the plain argmax.
 
 Labelling is the cost: every labelled state runs the oracle's whole candidate search. The states
 of one iteration are labelled in one `choose` call per time step (all episodes at that step share
@@ -73,8 +75,10 @@ class DAggerTrainer(NetworkTrainer):
         return self.iteration
 
     # --- one iteration --------------------------------------------------------------------
-    def scheduler(self) -> c.PolicyScheduler:
-        return c.PolicyScheduler(self.policy, "index", self.plant)
+    def scheduler(self, held: bool = False) -> c.PolicyScheduler:
+        """The network as a scheduler: the plain argmax, or `held` with the margin it is kept with."""
+        margin = self.settings.hysteresis if held else 0.0
+        return c.PolicyScheduler(self.policy, "index", self.plant, hysteresis=margin)
 
     def driver(self) -> str:
         """Who rolls out this iteration: the oracle first (when asked), then the network."""
@@ -177,14 +181,15 @@ class DAggerTrainer(NetworkTrainer):
         return (float(over), scores["val_fail_rate"], scores["val_cost"])
 
     def validate(self, **meta: Any) -> dict[str, float]:
-        """Failures, cost J and switches on the validation ICs; keeps the best network."""
+        """Failures, cost J and switches on the validation ICs, with the held selection the
+        network is saved with; keeps the best network."""
         if not len(self.validation_set):
             return {}
-        s = c.summarize(c.rollout(self.validation_set, self.scheduler(), plant=self.plant,
-                                  gains=self.gains))  # fmt: skip
+        sched = self.scheduler(held=True)
+        s = c.summarize(c.rollout(self.validation_set, sched, plant=self.plant, gains=self.gains))
         val = {"val_fail_rate": float(s.fail_rate), "val_cost": float(s.mean_cost),
                "val_switches": float(s.switches_per_episode)}  # fmt: skip
-        ref = c.summarize(c.rollout(c.REFERENCE_IC[None], self.scheduler(), plant=self.plant,
+        ref = c.summarize(c.rollout(c.REFERENCE_IC[None], sched, plant=self.plant,
                                     gains=self.gains))  # fmt: skip
         val["val_ref_switches"] = math.inf if ref.fail_rate else float(ref.switches_per_episode)
         state = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
@@ -277,7 +282,8 @@ class DAggerTrainer(NetworkTrainer):
             self.policy.load_state_dict(distilled)
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Controller indices (argmax) for observations (N, 5)."""
+        """Controller indices for observations (N, 5): the plain argmax, one state at a time
+        without memory (the saved scheduler holds by `hysteresis`)."""
         with torch.no_grad():
             out = self.policy(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
         return torch.argmax(out, dim=1).numpy()
@@ -292,5 +298,5 @@ class DAggerTrainer(NetworkTrainer):
 
     def save(self, path: str | Path) -> Path:
         art = c.save_policy(path, self.policy, "index", self.trainer_info(), self.plant,
-                            self.gains)  # fmt: skip
+                            self.gains, self.settings.hysteresis)  # fmt: skip
         return Path(art.path or path)
