@@ -4,8 +4,12 @@ The SIL plant integrates exactly as `c.rollout`, so an episode can differ from t
 simulation only where the applied index differs. At the first such step the cause is named:
 "fault" (the firmware held or fell back), "quantisation" (the policy picks differently on the
 frame-quantised state: a near-tie the 13-bit signals flip), "near_tie" (the backend's rounding at
-a logit gap below 1e-4) or "unexplained" (a bug: it should never happen). The pure simulation
-runs in chunks as the SIL consumes episodes, so its memory does not grow with the IC count.
+a logit gap below 1e-4) or "unexplained" (a bug: it should never happen). Every pick is the
+artifact's held selection (`c.held_choice` with its hysteresis margin) from the index of the
+step before, which both runs share up to the first divergence; with a margin, a fault before
+it also explains it (the scheduler remembers its own answer, not the index the plant held).
+The pure simulation runs in chunks as the SIL consumes episodes, so its memory does not grow
+with the IC count.
 """
 
 from __future__ import annotations
@@ -71,9 +75,23 @@ def logits(artifact: PolicyArtifact, states: np.ndarray) -> np.ndarray:
         return artifact.policy(obs).numpy()
 
 
-def _gap(row: np.ndarray) -> float:
-    top = np.sort(row)[::-1]
-    return float(top[0] - top[1])
+def held(artifact: PolicyArtifact, z: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """The artifact's picks (N,) for logits (N, 3) after indices `previous` (N,)."""
+    return c.held_choice(z, previous, artifact.hysteresis)
+
+
+def decision_gap(row: np.ndarray, previous: int, margin: float) -> float:
+    """How far logits (3,) are from changing the held rule's pick after `previous`: the gap
+    between the two best logits for the plain argmax (margin 0 or no previous index)."""
+    z = np.asarray(row, dtype=np.float32)
+    top = np.sort(z)[::-1]
+    if not margin or not 0 <= previous < len(z):
+        return float(top[0] - top[1])
+    others = np.sort(np.delete(z, previous))[::-1]
+    lead = others[0] - z[previous]  # how much the best other controller beats the running one
+    if lead < np.float32(margin):  # held: until the lead reaches the margin
+        return float(np.float32(margin) - lead)
+    return float(min(lead - np.float32(margin), others[0] - others[1]))
 
 
 @dataclass
@@ -105,13 +123,16 @@ def compare_episode(
     agreement, gap = "exact", None
     if first is not None and first < len(sil_idx):
         s = np.asarray(rec.states[first])
-        true_l, q_l = logits(artifact, np.stack((s, quantise(s[None])[0])))
-        gap = _gap(true_l)
-        if rec.sources[first] != "a":
+        z = logits(artifact, np.stack((s, quantise(s[None])[0])))
+        previous = c.NO_INDEX if first == 0 else int(sil_idx[first - 1])
+        true_pick, q_pick = held(artifact, z, np.full(2, previous))
+        margin = artifact.hysteresis
+        gap = decision_gap(z[0], previous, margin)
+        if rec.sources[first] != "a" or (margin and set(rec.sources[:first]) - {"a"}):
             agreement = "fault"
-        elif int(np.argmax(q_l)) != int(np.argmax(true_l)):
+        elif q_pick != true_pick:
             agreement = "quantisation"
-        elif _gap(q_l) < NEAR_TIE:
+        elif decision_gap(z[1], previous, margin) < NEAR_TIE:
             agreement = "near_tie"
         else:
             agreement = "unexplained"
@@ -189,9 +210,14 @@ def quantisation_cost(
     for part in chunks(len(ics)):
         plain = c.rollout(ics[part], sched, steps, artifact.plant, artifact.gains)
         quant = c.rollout(ics[part], quantised, steps, artifact.plant, artifact.gains)
-        visited = plain.states[:, :-1][plain.active_mask()]
+        active = plain.active_mask()
+        visited = plain.states[:, :-1][active]
+        before = np.concatenate(  # the index each visited state's pick is held from
+            (np.full((plain.n, 1), c.NO_INDEX), plain.indices[:, :-1].astype(np.int64)), axis=1
+        )[active]
         decisions += int(visited.shape[0])
-        flips += int((sched(visited) != sched(quantise(visited))).sum())
+        picks = [held(artifact, logits(artifact, v), before) for v in (visited, quantise(visited))]
+        flips += int((picks[0] != picks[1]).sum())
         changed += int(
             (np.any(plain.indices != quant.indices, axis=1) | (plain.length != quant.length)).sum()
         )

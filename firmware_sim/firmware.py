@@ -4,7 +4,8 @@ Each period the firmware samples the state, sends a STATE frame, waits for the I
 answers it until its deadline, applies the output of the shared deadline rules (`MissGuard`:
 the answer; without one, hold the last index; after `fallback_after` consecutive misses, latch
 the safe controller for the rest of the episode and stop asking) on the shared plant loop
-(`PlantLoop`, the scheme of `c.rollout`), then sends a STATUS heartbeat. Clocks: `lockstep`
+(`PlantLoop`, the scheme of `c.rollout`), then sends a STATUS heartbeat. Each episode opens with
+an EPISODE frame, on which the scheduler forgets the index it answered last (held selection). Clocks: `lockstep`
 waits for each answer (simulated time, deterministic); `realtime` runs the same period on the
 runtime's FixedStepLoop at 100 Hz on the wall clock, whose own overruns and skipped releases
 count as missed periods under the same rules.
@@ -24,7 +25,16 @@ from csched.runtime import (
     RealtimeOptions,
     TickRecord,
 )
-from csched.runtime.can import STATUS_ID, CanPort, Status, database, encode_state, encode_status
+from csched.runtime.can import (
+    EPISODE_ID,
+    STATUS_ID,
+    CanPort,
+    Status,
+    database,
+    encode_episode,
+    encode_state,
+    encode_status,
+)
 from csched.runtime.deadline import FALLBACK, SKIPPED
 
 from .config import FirmwareConfig
@@ -107,7 +117,8 @@ class PlantNode:
         """Run one episode from `ic` (5 s by default) in the configured clock mode."""
         self.plant.reset(ic)
         rec = EpisodeRecord(episode, [float(v) for v in self.plant.state])
-        if self.plant.running:
+        if self.plant.running:  # the scheduler forgets its last index (held selection)
+            self.link.send(EPISODE_ID, encode_episode(self.link.counter))
             guard = self._lockstep(rec) if self.config.mode == "lockstep" else self._realtime(rec)
             rec.misses, rec.fallback_step = guard.misses, guard.latched_at
         self.faults.end_episode()

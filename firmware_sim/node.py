@@ -28,7 +28,7 @@ import csched as c
 from csched.errors import CschedError, InputError
 from csched.params import params_from_dict, params_to_dict
 from csched.runtime import RealtimeOptions, make_backend, realtime_session
-from csched.runtime.can import INDEX_ID, STATE_ID, BusConfig, BusTrace, SchedulerNode, open_port
+from csched.runtime.can import INDEX_ID, BusConfig, BusTrace, SchedulerNode, open_port
 from csched.shutdown import Terminated, die_with_parent, signals_as_exceptions
 
 from .config import FirmwareConfig
@@ -69,7 +69,7 @@ class NodeConfig:
 def scheduler_node(config: NodeConfig) -> SchedulerNode:
     """The scheduler node on its bus with the configured backend (loads the policy file)."""
     backend = make_backend(config.backend, config.policy, **config.backend_options)
-    return SchedulerNode(open_port(config.bus, (STATE_ID,)), backend)
+    return SchedulerNode(open_port(config.bus, SchedulerNode.RECEIVE_IDS), backend)
 
 
 def run_plant(

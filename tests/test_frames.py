@@ -39,6 +39,7 @@ def test_dbc_is_classic_can_with_the_documented_layout():
         "STATE": (0x100, 8),
         "INDEX": (0x101, 4),
         "STATUS": (0x102, 8),
+        "EPISODE": (0x103, 2),
     }
     assert all(not m.is_extended_frame and m.length <= 8 for m in db.messages)
     specs = {s.name: (s.scale, s.minimum, s.maximum, s.bits) for s in f.state_signals()}
@@ -53,6 +54,15 @@ def test_dbc_is_classic_can_with_the_documented_layout():
     assert specs["Theta"][2] > plant.theta_fail and specs["X"][2] > plant.x_max
     index = f.message(f.INDEX_ID).get_signal_by_name("Index")
     assert index.choices == dict(enumerate(c.CONTROLLERS))
+
+
+def test_episode_frame_round_trips_and_is_checked():
+    data = f.encode_episode(11)
+    assert len(data) == 2 and f.decode_episode(data) == 11
+    for bad, kind in ((bytes((data[0] ^ 1, data[1])), "crc"), (data + b"\x00", "malformed")):
+        with pytest.raises(f.FrameError) as err:
+            f.decode_episode(bad)
+        assert err.value.kind == kind
 
 
 @settings(max_examples=300, deadline=None)

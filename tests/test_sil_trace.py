@@ -14,7 +14,14 @@ import pytest
 
 import csched as c
 from csched.firmware_sim import FirmwareConfig, SilOptions, run_sil
-from csched.runtime.can import INDEX_ID, STATE_ID, STATUS_ID, make_config, partial_path
+from csched.runtime.can import (
+    EPISODE_ID,
+    INDEX_ID,
+    STATE_ID,
+    STATUS_ID,
+    make_config,
+    partial_path,
+)
 
 STEPS = 40
 
@@ -31,9 +38,10 @@ def _check_against_report(path: Path, d: dict, rx_flags: bool) -> None:
     ids, directions = _frames(path)
     statuses = sum(e["length"] for e in d["per_episode"])
     assert ids == {STATE_ID: d["frames"]["sent"], INDEX_ID: d["scheduler"]["answered"],
-                   STATUS_ID: statuses}  # fmt: skip
-    if rx_flags:  # the plant sends STATE and STATUS and receives INDEX
+                   STATUS_ID: statuses, EPISODE_ID: len(d["per_episode"])}  # fmt: skip
+    if rx_flags:  # the plant sends STATE, STATUS and EPISODE and receives INDEX
         assert directions[(STATE_ID, False)] == d["frames"]["sent"]
+        assert directions[(EPISODE_ID, False)] == len(d["per_episode"])
         assert directions[(INDEX_ID, True)] == d["scheduler"]["answered"]
     assert not partial_path(path).exists()
 

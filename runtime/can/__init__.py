@@ -5,9 +5,10 @@
 - `bus`: python-can by interface name (socketcan, udp_multicast, virtual, slcan, or one added
   with `register_interface`) and `CanPort`, a node's end of the bus; `trace` writes what a
   port sees in the formats of standard CAN tools;
-- `nodes`: the scheduler node, which answers every STATE frame with an INDEX frame.
+- `nodes`: the scheduler node, which answers every STATE frame with an INDEX frame and resets
+  its backend on every EPISODE frame.
 
-    port = open_port(make_config("virtual", "demo"), receive_ids=(STATE_ID,))
+    port = open_port(make_config("virtual", "demo"), SchedulerNode.RECEIVE_IDS)
     SchedulerNode(port, make_backend("c", "models/cem.pt")).serve(stop_event)
 """
 
@@ -29,6 +30,7 @@ from .bus import (
 )
 from .codec import (
     COUNTER_MODULO,
+    EPISODE_ID,
     FRAME_ERROR_KINDS,
     INDEX_ID,
     STATE_ID,
@@ -41,9 +43,11 @@ from .codec import (
     Status,
     crc8_sae_j1850,
     database,
+    decode_episode,
     decode_index,
     decode_state,
     decode_status,
+    encode_episode,
     encode_index,
     encode_state,
     encode_state_raw,
@@ -60,6 +64,7 @@ from .trace import TRACE_WRITERS, BusTrace, check_trace_path, partial_path
 
 __all__ = [
     "COUNTER_MODULO",
+    "EPISODE_ID",
     "FRAME_ERROR_KINDS",
     "INDEX_ID",
     "STATE_ID",
@@ -80,10 +85,12 @@ __all__ = [
     "check_trace_path",
     "crc8_sae_j1850",
     "database",
+    "decode_episode",
     "decode_index",
     "decode_state",
     "decode_status",
     "default_config",
+    "encode_episode",
     "encode_index",
     "encode_state",
     "encode_state_raw",

@@ -5,8 +5,9 @@ buses speak it, and one 8-byte frame holds the whole state at 13 bits per signal
 protected AUTOSAR-E2E-profile-1 style: byte 0 is a CRC-8 SAE-J1850 (poly 0x1D) over the frame id
 and the payload, bits 8..11 a 4-bit rolling counter. STATE (plant -> scheduler) carries the state
 as scaled integers, INDEX (scheduler -> plant) the controller index and the counter it answers,
-STATUS (plant heartbeat) the firmware's fault flags and miss counters. Frames are bytes here: no
-python-can (that is `bus`), no node logic (that is `nodes`).
+STATUS (plant heartbeat) the firmware's fault flags and miss counters, EPISODE (plant ->
+scheduler, before an episode's first STATE) tells a scheduler with memory (held selection) to
+forget it. Frames are bytes here: no python-can (that is `bus`), no node logic (that is `nodes`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from csched.errors import InputError
 from csched.params import CONTROLLERS
 from csched.schedulers import Scheduler
 
-STATE_ID, INDEX_ID, STATUS_ID = 0x100, 0x101, 0x102
+STATE_ID, INDEX_ID, STATUS_ID, EPISODE_ID = 0x100, 0x101, 0x102, 0x103
 COUNTER_MODULO = 16
 STATE_SIGNALS = ("X", "DX", "Theta", "DTheta")
 """STATE signal names in state order (x, dx, theta, dtheta)."""
@@ -155,6 +156,16 @@ def decode_state(data: bytes) -> tuple[int, np.ndarray]:
     return int(values["Counter"]), np.array([values[n] for n in STATE_SIGNALS], dtype=np.float64)
 
 
+def encode_episode(counter: int) -> bytes:
+    """EPISODE payload: a new episode starts with the STATE frame of this `counter`."""
+    return _encode(EPISODE_ID, {"Counter": counter})
+
+
+def decode_episode(data: bytes) -> int:
+    """The counter of an EPISODE payload; FrameError on any defect."""
+    return int(_decode(EPISODE_ID, data)["Counter"])
+
+
 @dataclass(frozen=True)
 class IndexFrame:
     """A decoded INDEX frame."""
@@ -253,6 +264,11 @@ class QuantisedScheduler:
         self.inner = scheduler
         self.name = f"{scheduler.name}+frames"
         self.action_kind = scheduler.action_kind
+
+    def reset(self) -> None:
+        """Reset the wrapped scheduler when it has memory (held selection)."""
+        if callable(reset := getattr(self.inner, "reset", None)):
+            reset()
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         return self.inner(quantise(states))

@@ -16,11 +16,20 @@ from dataclasses import dataclass, field
 
 import can
 
-from ..backends import Backend
+from ..backends import Backend, reset_backend
 from ..clock import Clock, MonotonicClock
 from ..stats import percentiles_us
 from .bus import CanPort
-from .codec import INDEX_ID, STATE_ID, FrameError, database, decode_state, encode_index
+from .codec import (
+    EPISODE_ID,
+    INDEX_ID,
+    STATE_ID,
+    FrameError,
+    database,
+    decode_episode,
+    decode_state,
+    encode_index,
+)
 
 
 @dataclass
@@ -47,10 +56,14 @@ class NodeStats:
 
 
 class SchedulerNode:
-    """Decode STATE, `backend.select(state)`, send INDEX with the same counter.
+    """Decode STATE, `backend.select(state)`, send INDEX with the same counter; an EPISODE frame
+    resets the backend (a held selection starts each episode from the plain argmax).
 
     A STATE whose counter is the one answered last is rejected as `repeated` (E2E profile 1's
     receiver check, as the PIL firmware makes it): a frame sent twice is answered once."""
+
+    RECEIVE_IDS = (STATE_ID, EPISODE_ID)
+    """The frames the node's port must let through."""
 
     def __init__(self, port: CanPort, backend: Backend, clock: Clock | None = None) -> None:
         self.port = port
@@ -61,8 +74,13 @@ class SchedulerNode:
         database()  # the DBC loads now, not with the first frame
 
     def handle(self, msg: can.Message) -> None:
-        """Answer one received frame (frames other than STATE are ignored)."""
-        if msg.arbitration_id != STATE_ID or msg.is_extended_id:
+        """Answer one received frame (frames other than STATE and EPISODE are ignored)."""
+        if msg.is_extended_id:
+            return
+        if msg.arbitration_id == EPISODE_ID:
+            self.start_episode(bytes(msg.data))
+            return
+        if msg.arbitration_id != STATE_ID:
             return
         t0 = self.clock.now_ns()
         self.stats.received += 1
@@ -86,6 +104,15 @@ class SchedulerNode:
         self.last_counter = counter
         self.stats.compute_ns.append(self.clock.now_ns() - t0)
         self.stats.answered += 1
+
+    def start_episode(self, data: bytes) -> None:
+        """An EPISODE frame: reset the backend; a defective one is counted and changes nothing."""
+        try:
+            decode_episode(data)
+        except FrameError as exc:
+            self.stats.rejected[exc.kind] += 1
+            return
+        reset_backend(self.backend)
 
     def serve(self, stop: threading.Event, poll_s: float = 0.05) -> NodeStats:
         """Receive and answer until `stop` is set (checked every `poll_s`); returns the stats."""

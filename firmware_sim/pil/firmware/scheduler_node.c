@@ -10,6 +10,7 @@
 
 static const char *const result_names[NODE_N_RESULTS] = {
     "ignored", "answered", "malformed", "crc", "range", "repeated", "backend_error", "send_error",
+    "episode",
 };
 
 const char *node_result_name(node_result_t result)
@@ -22,6 +23,12 @@ void scheduler_node_reset(scheduler_node_t *node)
     node->received = 0u;
     for (int k = 0; k < NODE_N_RESULTS; ++k) node->results[k] = 0u;
     node->last_counter = -1;
+    scheduler_node_start_episode(node);
+}
+
+void scheduler_node_start_episode(scheduler_node_t *node)
+{
+    node->previous = CSCHED_POLICY_NO_INDEX;
 }
 
 static bool state_in_range(const struct csched_can_state_t *s)
@@ -65,8 +72,9 @@ static node_result_t answer(scheduler_node_t *node, const struct csched_can_stat
     float state[4], force;
     state_physical(raw, state);
     const uint32_t t_step = board_stopwatch();
-    event->index = csched_policy_step(state, &force);
+    event->index = csched_policy_step_held(state, node->previous, &force);
     event->step_cycles = board_cycles_since(t_step);
+    node->previous = event->index;  /* NO_INDEX for a non-finite state: the next starts afresh */
     if (event->index < 0 || event->index >= CSCHED_POLICY_N_CONTROLLERS) {
         return NODE_BACKEND_ERROR;  /* CSCHED_POLICY_NO_INDEX: a non-finite state */
     }
@@ -86,10 +94,26 @@ static node_result_t answer(scheduler_node_t *node, const struct csched_can_stat
     return NODE_ANSWERED;
 }
 
+/* An EPISODE frame: 2 data bytes and its CRC-8, then the held index is forgotten. */
+static node_result_t start_episode(scheduler_node_t *node, const can_frame_t *frame)
+{
+    const size_t len = frame->remote ? 0u : frame->len;
+    if (len != CSCHED_CAN_EPISODE_LENGTH) return NODE_MALFORMED;
+    if (!e2e_check(frame->id, frame->data, len)) return NODE_CRC;
+    scheduler_node_start_episode(node);
+    return NODE_EPISODE;
+}
+
 node_event_t scheduler_node_handle(scheduler_node_t *node, const can_frame_t *frame)
 {
     node_event_t event = {NODE_IGNORED, 0u, -1, 0u, 0u};
-    if (frame->id != CSCHED_CAN_STATE_FRAME_ID || frame->extended) return event;
+    if (frame->extended) return event;
+    if (frame->id == CSCHED_CAN_EPISODE_FRAME_ID) {
+        event.result = start_episode(node, frame);
+        node->results[event.result]++;
+        return event;
+    }
+    if (frame->id != CSCHED_CAN_STATE_FRAME_ID) return event;
     const uint32_t t_frame = board_stopwatch();
     node->received++;
     struct csched_can_state_t raw;

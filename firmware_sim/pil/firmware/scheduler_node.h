@@ -6,7 +6,10 @@
  * cantools generated from csched.dbc; call csched_policy_step; send the INDEX frame with the
  * same counter. A frame that fails a check, or a state the policy refuses
  * (CSCHED_POLICY_NO_INDEX), is counted and left unanswered, so the plant's deadline logic takes
- * over. Other frames are not for this node and are ignored.
+ * over. The policy runs with held selection (csched_policy_step_held, the policy's
+ * CSCHED_POLICY_HYSTERESIS margin) from the index it returned last; an EPISODE frame (id 0x103),
+ * which the plant sends before each episode's first STATE, makes it forget that index. Other
+ * frames are not for this node and are ignored.
  */
 #ifndef SCHEDULER_NODE_H
 #define SCHEDULER_NODE_H
@@ -25,6 +28,7 @@ typedef enum {
     NODE_REPEATED,       /**< rejected: the counter of the STATE answered last */
     NODE_BACKEND_ERROR,  /**< the policy gave no index (a non-finite state) */
     NODE_SEND_ERROR,     /**< the bus refused the answer */
+    NODE_EPISODE,        /**< an EPISODE frame: the held index is forgotten */
     NODE_N_RESULTS
 } node_result_t;
 
@@ -33,6 +37,8 @@ typedef struct {
     uint32_t received;                /**< STATE frames */
     uint32_t results[NODE_N_RESULTS]; /**< what became of them (NODE_IGNORED stays 0) */
     int32_t last_counter;             /**< counter of the STATE answered last; -1: none */
+    int32_t previous;                 /**< index the policy returned last this episode;
+                                           CSCHED_POLICY_NO_INDEX: none (held selection) */
 } scheduler_node_t;
 
 /** One handled frame: its result and, for an answer, what it cost. */
@@ -44,10 +50,14 @@ typedef struct {
     uint32_t step_cycles;  /**< csched_policy_step alone */
 } node_event_t;
 
-/** Start afresh (at boot and whenever the bus opens). */
+/** Start afresh (at boot and whenever the bus opens): counters and the held index. */
 void scheduler_node_reset(scheduler_node_t *node);
 
-/** Handle one received frame: answer a valid STATE frame with INDEX, count everything else. */
+/** A new episode: forget the held index (on an EPISODE frame; the counters keep counting). */
+void scheduler_node_start_episode(scheduler_node_t *node);
+
+/** Handle one received frame: answer a valid STATE frame with INDEX, start an episode on a
+ * valid EPISODE frame, count everything else. */
 node_event_t scheduler_node_handle(scheduler_node_t *node, const can_frame_t *frame);
 
 /** The result's name as the report spells it ("answered", "crc", "backend_error", ...). */
