@@ -14,6 +14,7 @@ from csched.errors import InputError, OperationError
 
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX
+from .held import HeldMemory
 
 
 def _f32(a: np.ndarray, cols: int, what: str) -> np.ndarray:
@@ -207,14 +208,25 @@ class CPolicy:
 
 
 class CScheduler:
-    """A compiled policy as a csched scheduler, so `c.rollout` runs the C itself in the loop."""
+    """A compiled policy as a csched scheduler, so `c.rollout` runs the C itself in the loop.
+
+    With a header margin (`<P>_HYSTERESIS` > 0) it holds as a firmware does: each episode's
+    next call gets the index `select_held` returned last; `reset()` starts new episodes.
+    """
 
     def __init__(self, c_policy: CPolicy, name: str = "c") -> None:
         self.c_policy = c_policy
         self.name = name
         self.action_kind = "force" if c_policy.is_force else "index"
+        self.memory = HeldMemory()
+
+    def reset(self) -> None:
+        self.memory.reset()
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         if self.c_policy.is_force:
             return self.c_policy.policy_force_batch(states).astype(np.float64)
-        return self.c_policy.select_batch(states)
+        if not self.c_policy.hysteresis:
+            return self.c_policy.select_batch(states)
+        previous = self.memory.last(len(states))
+        return self.memory.keep(self.c_policy.select_held_batch(states, previous))

@@ -33,7 +33,8 @@ def int8_report(
     def agreement(at: np.ndarray) -> float:
         if artifact.action_kind == "force":
             return float(np.mean(np.abs(q(at) - f(at)) <= 0.01 * artifact.plant.f_max))
-        return float(np.mean(q(at) == f(at)))
+        # the memoryless argmax: agreement of the networks themselves, state by state
+        return float(np.mean(q.logits(at).argmax(axis=1) == f.logits(at).argmax(axis=1)))
 
     c_diff, c_mism, c_held = None, None, None
     if c_policy is not None:

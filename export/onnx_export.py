@@ -3,6 +3,8 @@
 Input `obs` float32 [N, 5] (or `state` [N, 4] with the observation map in the graph); outputs
 `logits` [N, 3] and `index` int64 [N] (ArgMax, first index on ties), or `force` [N, 1] for force
 policies. Opset 17, IR version 8 (onnxruntime >= 1.12 and most embedded runtimes read it).
+The policy's held-selection margin is metadata (`csched_hysteresis`): the graph stays the
+memoryless network, and the caller applies `csched.held_choice` to its logits.
 """
 
 from __future__ import annotations
@@ -125,6 +127,8 @@ def onnx_metadata(artifact: PolicyArtifact, raw_state: bool, int8: bool) -> dict
         "architecture": json.dumps(artifact.policy.architecture),
         "weights": "int8-hidden-per-channel+float32-output" if int8 else "float32",
         "opset": str(OPSET),
+        # the held-selection margin: the graph gives logits and the argmax; the caller holds
+        "csched_hysteresis": str(np.float32(artifact.hysteresis)),
     }
 
 

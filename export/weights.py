@@ -12,6 +12,9 @@ from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
 from csched.initial import box_ics
 from csched.observation import observe
+from csched.schedulers import held_choice
+
+from .held import HeldMemory
 
 INT8_MAX = 127
 CALIBRATION_N = 20_000
@@ -122,7 +125,8 @@ def forward(
 
 
 class NumpyScheduler:
-    """A scheduler running the numpy emulation of the exported net (int8 or float) for `rollout`."""
+    """A scheduler running the numpy emulation of the exported net (int8 or float) for `rollout`;
+    it holds with the artifact's margin (`held_choice`) as the header does; `reset()` forgets."""
 
     def __init__(self, artifact: PolicyArtifact, int8: bool = True) -> None:
         self.layers = dense_layers(artifact, int8)
@@ -131,6 +135,11 @@ class NumpyScheduler:
         self.action_kind = artifact.action_kind
         self.plant = artifact.plant
         self.name = f"{artifact.name}-{'int8' if int8 else 'float'}"
+        self.hysteresis = artifact.hysteresis
+        self.memory = HeldMemory()
+
+    def reset(self) -> None:
+        self.memory.reset()
 
     def logits(self, states: np.ndarray) -> np.ndarray:
         """Network outputs (N, n_out) for states (N, 4)."""
@@ -140,7 +149,10 @@ class NumpyScheduler:
         out = self.logits(states)
         if self.action_kind == "force":
             return self.plant.f_max * np.tanh(out[:, 0].astype(np.float64))
-        return np.argmax(out, axis=1)
+        if not self.hysteresis:
+            return np.argmax(out, axis=1)
+        previous = self.memory.last(len(states))
+        return self.memory.keep(held_choice(out, previous, self.hysteresis))
 
 
 def source_sha256(artifact: PolicyArtifact) -> str:
