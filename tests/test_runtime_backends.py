@@ -6,6 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
+from held_policy import held_policy, held_rollout
 
 import csched as c
 from csched.errors import ConfigError
@@ -37,6 +38,40 @@ def test_backend_matches_the_python_scheduler(backend_name, policy_file, tmp_pat
     assert got == expected
     assert all(type(i) is int for i in got[:5])
     assert backend.select(list(states[0])) == expected[0]  # any 4-sequence
+
+
+def _make(name, policy, tmp_path):
+    return make_backend(name, policy, **({} if name == "torch" else {"work_dir": tmp_path}))
+
+
+def test_backends_hold_like_the_reference_scheduler(backend_name, tmp_path):
+    """Along `c.rollout` of the held scheduler, reset per episode, every backend picks the
+    rollout's index at every step (24 of them are holds, not the argmax)."""
+    art = c.load_policy(held_policy(tmp_path))
+    traj, holds = held_rollout(art, 4)
+    assert holds > 10
+    backend = _make(backend_name, held_policy(tmp_path), tmp_path)
+    for ep in range(traj.n):
+        backend.reset()
+        got = [backend.select(s) for s in traj.states[ep, : traj.length[ep]]]
+        assert got == traj.indices[ep, : traj.length[ep]].tolist(), f"episode {ep}"
+
+
+def test_reset_forgets_the_held_index(backend_name, tmp_path):
+    art = c.load_policy(held_policy(tmp_path))
+    traj, _ = held_rollout(art, 4)
+    plain = c.PolicyScheduler(art.policy, plant=art.plant)
+    argmaxes = plain(traj.states[:, :-1].reshape(-1, 4)).reshape(traj.indices.shape)
+    rows, steps = np.nonzero(traj.active_mask() & (traj.indices != argmaxes))
+    ep, k = int(rows[0]), int(steps[0])  # a held step: its argmax is another controller
+    backend = _make(backend_name, held_policy(tmp_path), tmp_path)
+    for s in traj.states[ep, : k + 1]:
+        held = backend.select(s)
+    assert held == traj.indices[ep, k]
+    backend.reset()
+    argmax = int(plain(traj.states[ep, k][None])[0])
+    assert backend.select(traj.states[ep, k]) == argmax != held
+    assert backend.select(traj.states[ep, k]) == argmax  # and it holds that from now on
 
 
 def test_c_backend_builds_in_the_work_dir(policy_file, tmp_path):

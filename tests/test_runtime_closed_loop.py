@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from held_policy import held_policy, held_rollout
 
 import csched as c
 from csched.errors import ConfigError
@@ -14,6 +15,7 @@ from csched.runtime import (
     FixedStepLoop,
     inject_delay,
     injected_ticks,
+    make_backend,
     run_closed_loop,
 )
 
@@ -32,6 +34,51 @@ class ConstantBackend:
         if self.clock is not None:
             self.clock.advance(self.cost_ns)
         return self.index
+
+
+class CountingBackend(ConstantBackend):
+    """A constant backend that counts its resets and the selects since the last one."""
+
+    def __init__(self, index: int) -> None:
+        super().__init__(index)
+        self.resets: list[int] = []
+        self.selects = 0
+
+    def reset(self) -> None:
+        self.resets.append(self.selects)
+        self.selects = 0
+
+    def select(self, state) -> int:
+        self.selects += 1
+        return super().select(state)
+
+
+def test_the_backend_is_reset_at_the_start_of_the_run_and_of_every_episode():
+    backend = CountingBackend(c.LQR)
+    ics = np.array([[0.0, 0.0, 0.05, 0.0], [0.0, 0.0, 2.0, 0.0], [0.0, 0.0, 0.1, 0.0]])
+    res = run_closed_loop(backend, FixedStepLoop(0.01, clock=FakeClock()), 6.0, ics)
+    episodes = [o.steps for o in res.sim.outcomes]
+    assert episodes == [500, 0]  # the second IC starts failed: a 0-step episode
+    # before the run, after episode 1 (its 500 ticks, each with a warm-up select), after the
+    # 0-step episode 2 (the warm-up of the tick that found it failed)
+    assert backend.resets == [0, 2 * 500, 2 * 1]
+
+
+def test_a_held_backend_in_the_closed_loop_applies_rollouts_indices(tmp_path):
+    """Episodes back to back, each from the plain argmax: the applied indices are those of
+    `c.rollout` of the held scheduler, step for step."""
+    policy = held_policy(tmp_path)
+    art = c.load_policy(policy)
+    ref, holds = held_rollout(art, 3)
+    assert holds > 0
+    res = run_closed_loop(
+        make_backend("torch", policy), FixedStepLoop(0.01, clock=FakeClock()),
+        float(ref.length.sum() + 1) / 100, c.benchmark_ics()[:3], art.plant, art.gains,
+        keep_trajectories=True,
+    )  # fmt: skip
+    assert len(res.sim.trajectories) == 3
+    for ep, traj in enumerate(res.sim.trajectories):
+        assert traj.indices[0].tolist() == ref.indices[ep].tolist(), f"episode {ep}"
 
 
 def test_the_plant_loop_reproduces_rollout_episode_by_episode():

@@ -61,6 +61,15 @@ def test_warm_runs_untimed_after_each_sleep_before_the_release():
     assert wait_until(late, 0, 0, warm=lambda: pytest.fail("no warm-up once the release passed"))
 
 
+def test_reset_runs_once_untimed_before_the_first_release():
+    clock = FakeClock()
+    loop = FixedStepLoop(0.01, clock=clock)
+    calls: list[str] = []
+    res = loop.run(lambda k: calls.append(f"step {k}") or 0, ticks=2,
+                   reset=lambda: calls.append("reset"))  # fmt: skip
+    assert calls == ["reset", "step 0", "step 1"] and len(res.records) == 2
+
+
 def test_oversleep_beyond_the_spin_window_shows_as_lateness_without_drift():
     clock = FakeClock(read_cost_ns=1 * US, oversleep_ns=500 * US)
     loop = FixedStepLoop(0.01, clock=clock, spin_s=300e-6)
