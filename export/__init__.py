@@ -12,16 +12,22 @@ Stable API (other packages build on it; signatures do not change):
   `select_batch((N, 4)) -> (N,) int64`, `logits_batch((N, 5)) -> (N, n_out)`,
   `force(index, state4) -> float`, `step(state4) -> (index, force)`, plus `observe_batch`,
   `force_batch`, `step_batch`, `policy_force_batch` (force policies), `bench_ns`; a state with
-  NaN or inf gives index NO_INDEX (-1) and force 0.0, as the header's rule says
+  NaN or inf gives index NO_INDEX (-1) and force 0.0, as the header's rule says. Held selection
+  with the header's margin (`hysteresis`): `select_held(state4, previous) -> int`,
+  `step_held(state4, previous) -> (index, force)`, `select_held_batch((N, 4), previous)`,
+  `step_held_batch((N, 4), previous)` (previous: one index or (N,), one per row)
 - `export_onnx(artifact, path, raw_state=False, int8=False) -> Path`
-  (input `obs` [N, 5] or `state` [N, 4]; outputs `logits` + `index` int64, or `force` [N, 1])
-- `CScheduler(c_policy)`: a compiled policy as a scheduler for `csched.rollout`
+  (input `obs` [N, 5] or `state` [N, 4]; outputs `logits` + `index` int64, or `force` [N, 1];
+  the held-selection margin in the metadata `csched_hysteresis`, applied by the caller)
+- `CScheduler(c_policy)`: a compiled policy as a scheduler for `csched.rollout` (holds with the
+  header's margin; `reset()` starts new episodes)
 - `verify(artifact, c_policy=None, onnx_paths=(), ...) -> VerifySummary` (`.passed`, `.table()`,
   `.to_dict()`): torch vs onnxruntime vs C (and optionally the Cortex-M4F under QEMU)
 - `export_policy(artifact, out_dir, to="all", prefix=..., int8=False, ..., cache=True)
   -> ExportResult`: what `csched-export` runs (stage, verify, then move the files in)
-- `run_on_target(header, states, prefix) -> TargetRun`, `target_size(header, prefix)`:
-  Cortex-M4F indices, outputs, NaN/inf probe results, instructions per inference, flash, stack
+- `run_on_target(header, states, prefix) -> TargetRun`, `target_size(header, prefix,
+  entry="step_held")`: Cortex-M4F indices, outputs, held indices, NaN/inf probe results,
+  instructions per select, step and step_held, flash, stack
 """
 
 from .cache import CompileCache, default_cache_dir
