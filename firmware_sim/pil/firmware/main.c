@@ -2,7 +2,8 @@
  *
  * Waits for CAN frames and answers every valid STATE frame with an INDEX frame; the plant owns
  * the 10 ms schedule, so the node is driven by frame arrival, as a CAN receive interrupt would
- * drive it. The counters start afresh whenever the bus opens. With NODE_TRACE (the PIL build
+ * drive it. The counters start afresh whenever the bus opens; the held index (held selection)
+ * also at every EPISODE frame, one per episode. With NODE_TRACE (the PIL build
  * sets it) each handled frame prints one `csched-pil frame ...` console line: its result, its
  * cost in cycles and the node's counters so far, which the host turns into its report.
  *
