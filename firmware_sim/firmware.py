@@ -5,10 +5,10 @@ answers it until its deadline, applies the output of the shared deadline rules (
 the answer; without one, hold the last index; after `fallback_after` consecutive misses, latch
 the safe controller for the rest of the episode and stop asking) on the shared plant loop
 (`PlantLoop`, the scheme of `c.rollout`), then sends a STATUS heartbeat. Each episode opens with
-an EPISODE frame, on which the scheduler forgets the index it answered last (held selection). Clocks: `lockstep`
-waits for each answer (simulated time, deterministic); `realtime` runs the same period on the
-runtime's FixedStepLoop at 100 Hz on the wall clock, whose own overruns and skipped releases
-count as missed periods under the same rules.
+an EPISODE frame, on which the scheduler forgets the index it answered last (held selection).
+Clocks: `lockstep` waits for each answer (simulated time, deterministic); `realtime` runs the
+same period on the runtime's FixedStepLoop at 100 Hz on the wall clock, whose own overruns and
+skipped releases count as missed periods under the same rules.
 """
 
 from __future__ import annotations
