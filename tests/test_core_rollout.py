@@ -79,6 +79,7 @@ def test_held_choice_compares_in_float32():
 
 def test_a_held_policy_switches_less_and_starts_each_rollout_fresh():
     art = c.load_policy(MODELS / "dagger.pt")
+    art.hysteresis = 0.0
     plain = art.scheduler()
     art.hysteresis = 1.0
     held = art.scheduler()

@@ -36,8 +36,9 @@ MARGIN = 0.25
 def held(tmp_path_factory):
     """models/dagger.pt's network with a margin of 0.25 and without one, headers and libraries."""
     out = tmp_path_factory.mktemp("export_held")
-    plain = c.load_policy(ROOT / "models" / "dagger.pt")
-    art = dataclasses.replace(plain, hysteresis=MARGIN)
+    shipped = c.load_policy(ROOT / "models" / "dagger.pt")
+    art = dataclasses.replace(shipped, hysteresis=MARGIN)
+    plain = dataclasses.replace(shipped, hysteresis=0.0)
     headers = {
         "held": write_c_header(art, out, "hpol"),
         "plain": write_c_header(plain, out, "ppol"),
