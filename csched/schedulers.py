@@ -97,9 +97,8 @@ class PolicyScheduler:
         self.hysteresis = hysteresis
         self.previous: np.ndarray | None = None
 
-    def reset(self, progress: bool | None = None) -> None:
-        """Forget the last indices: the next call starts every episode from the plain argmax.
-        (`progress` is the oracle's bar setting, the other stateful scheduler; unused here.)"""
+    def reset(self) -> None:
+        """Forget the last indices: the next call starts every episode from the plain argmax."""
         self.previous = None
 
     @torch.no_grad()

@@ -27,6 +27,7 @@ from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST, summarize_episodes
 
 from .loading import LoadedScheduler
+from .oracle import OracleScheduler
 
 AUTHORS_COST = c.CostParams(T=0.001)
 """The authors' scripts summed the stage cost with T = 0.001 per 10 ms row: shown beside ours."""
@@ -68,9 +69,12 @@ class EvalResult:
 
 
 def reset(scheduler: c.Scheduler, progress: bool = True) -> None:
-    """Start fresh episodes for a stateful scheduler (the oracle counts its calls)."""
-    if hasattr(scheduler, "reset"):
+    """Start fresh episodes for a stateful scheduler (the oracle counts its calls and shows a
+    bar when `progress`; a held policy forgets its last indices)."""
+    if isinstance(scheduler, OracleScheduler):
         scheduler.reset(progress=progress)
+    elif callable(forget := getattr(scheduler, "reset", None)):
+        forget()
 
 
 def eval_time_us(

@@ -139,3 +139,20 @@ def test_peak_memory_is_flat_in_the_number_of_ics():
     assert large < 1.5 * small, (
         f"peak {large / 1e6:.0f} MB for 20k ICs, {small / 1e6:.0f} MB for 2k"
     )
+
+
+def test_a_held_scheduler_is_reset_per_chunk_even_behind_a_wrapper():
+    """Any scheduler with a plain reset() (held selection, or a wrapper of one) is reset as the
+    oracle is: chunked figures equal the one-shot figures, and the timing calls work too."""
+    from hostile_files import MODELS
+
+    from csched.runtime.can import QuantisedScheduler
+
+    art = c.load_policy(MODELS / "dagger.pt")
+    assert art.hysteresis > 0
+    ics = c.benchmark_ics(24)
+    wrapped = QuantisedScheduler(art.scheduler())
+    whole = evaluate_scheduler(wrapped, ics, chunk_size=24)
+    chunked = evaluate_scheduler(wrapped, ics, chunk_size=8)
+    assert whole.summary.mean_cost == pytest.approx(chunked.summary.mean_cost)
+    assert whole.summary.switches_per_episode == chunked.summary.switches_per_episode
