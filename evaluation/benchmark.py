@@ -53,7 +53,8 @@ class EvalResult:
 
     Per-episode arrays are in the summaries (failed, raw, costs, switches) and `length` (control
     steps run, the failing one included); `trajectory` only when it was asked for. `path` and
-    `digest` say which file (and which policy contents) produced the figures.
+    `digest` say which file (and which policy contents) produced the figures, `hysteresis` the
+    margin its selection held by (0: a memoryless scheduler).
     """
 
     scheduler: str
@@ -66,6 +67,7 @@ class EvalResult:
     trajectory: c.Trajectory | None = None
     path: Path | None = None
     digest: str | None = None
+    hysteresis: float = 0.0
 
 
 def reset(scheduler: c.Scheduler, progress: bool = True) -> None:
@@ -208,6 +210,7 @@ class EpisodeLog:
             trajectory=trajectory,
             path=loaded.path,
             digest=loaded.digest,
+            hysteresis=float(getattr(loaded.scheduler, "hysteresis", 0.0)),
         )
 
 

@@ -187,8 +187,10 @@ def format_table(
 
 
 def _provenance(r: EvalResult) -> str:
-    """`name: file, digest D` (no digest for a file format that has none)."""
-    return f"{r.scheduler}: {r.path}" + ("" if r.digest is None else f", digest {r.digest}")
+    """`name: file, digest D` (no digest for a file format that has none), and the margin of a
+    held selection."""
+    line = f"{r.scheduler}: {r.path}" + ("" if r.digest is None else f", digest {r.digest}")
+    return line + (f", held selection {r.hysteresis:g}" if r.hysteresis else "")
 
 
 def write_episodes_csv(result: EvalResult, path: str | Path) -> Path:

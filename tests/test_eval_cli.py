@@ -202,3 +202,16 @@ def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, s
     captured = capsys.readouterr()
     assert "interrupted: 1 of 2 schedulers" in captured.out
     assert captured.err.strip() == line
+
+
+def test_a_held_policy_names_its_margin_below_the_table(tmp_path, capsys):
+    art = c.load_policy(Path(__file__).resolve().parents[1] / "models" / "dagger.pt")
+    art.hysteresis = 0.5
+    art.save(tmp_path / "held.pt")
+    art.hysteresis = 0.0
+    art.save(tmp_path / "plain.pt")
+    assert main([str(tmp_path / "held.pt"), str(tmp_path / "plain.pt"), "--n", "6", "-q",
+                 "--no-timing"]) == 0  # fmt: skip
+    table = capsys.readouterr().out
+    assert f"held: {tmp_path / 'held.pt'}, digest " in table and "held selection 0.5" in table
+    assert table.count("held selection") == 1  # the memoryless one says nothing
