@@ -75,6 +75,29 @@ def held_choice(logits: np.ndarray, previous: np.ndarray, margin: float) -> np.n
     return np.where(keep, prev, best).astype(np.int64)
 
 
+class HeldMemory:
+    """What a held scheduler remembers between calls: the index it returned last for each
+    episode of its batch (NO_INDEX after construction, `reset()`, or a change of batch size)."""
+
+    def __init__(self) -> None:
+        self.previous: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget: the next call starts every episode from the plain argmax."""
+        self.previous = None
+
+    def last(self, n: int) -> np.ndarray:
+        """The previous indices for a batch of `n` episodes (NO_INDEX for new episodes)."""
+        if self.previous is None or len(self.previous) != n:
+            self.previous = np.full(n, NO_INDEX, np.int64)
+        return self.previous
+
+    def keep(self, index: np.ndarray) -> np.ndarray:
+        """Remember `index` for the next call and return a copy the caller may change."""
+        self.previous = np.asarray(index, np.int64)
+        return self.previous.copy()
+
+
 class PolicyScheduler:
     """A trained `SchedulerPolicy`: observe, forward, argmax (or f_max * tanh for force policies).
 
@@ -95,11 +118,11 @@ class PolicyScheduler:
         self.plant = plant
         self.name = name
         self.hysteresis = hysteresis
-        self.previous: np.ndarray | None = None
+        self.memory = HeldMemory()
 
     def reset(self) -> None:
         """Forget the last indices: the next call starts every episode from the plain argmax."""
-        self.previous = None
+        self.memory.reset()
 
     @torch.no_grad()
     def __call__(self, states: np.ndarray) -> np.ndarray:
@@ -108,7 +131,5 @@ class PolicyScheduler:
             return (self.plant.f_max * torch.tanh(out[:, 0])).double().numpy()
         if not self.hysteresis:
             return torch.argmax(out, dim=1).numpy()
-        if self.previous is None or len(self.previous) != len(states):
-            self.previous = np.full(len(states), NO_INDEX, dtype=np.int64)
-        self.previous = held_choice(out.numpy(), self.previous, self.hysteresis)
-        return self.previous.copy()
+        previous = self.memory.last(len(states))
+        return self.memory.keep(held_choice(out.numpy(), previous, self.hysteresis))

@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 
 from csched.errors import InputError, OperationError
+from csched.schedulers import HeldMemory
 
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX
-from .held import HeldMemory
 
 
 def _f32(a: np.ndarray, cols: int, what: str) -> np.ndarray:

@@ -12,9 +12,7 @@ from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
 from csched.initial import box_ics
 from csched.observation import observe
-from csched.schedulers import held_choice
-
-from .held import HeldMemory
+from csched.schedulers import HeldMemory, held_choice
 
 INT8_MAX = 127
 CALIBRATION_N = 20_000

@@ -91,4 +91,4 @@ def test_a_held_policy_switches_less_and_starts_each_rollout_fresh():
     again = c.rollout(ics, held)  # the same scheduler: its memory does not leak into new episodes
     assert np.array_equal(again.indices, b.indices)
     held.reset()
-    assert held.previous is None
+    assert held.memory.previous is None
