@@ -106,3 +106,18 @@ def test_the_decision_gap_is_the_distance_to_the_held_rules_boundary():
     assert decision_gap(z, 1, 0.25) == pytest.approx(0.15)  # VF held: SM leads by 0.1 < 0.25
     assert decision_gap(z, 2, 0.25) == pytest.approx(min(0.8 - 0.25, 0.1))  # switched to 0
     assert decision_gap(z, 0, 0.25) == pytest.approx(0.25 + 0.1)  # the running one leads
+
+
+@pytest.mark.parametrize("fault", ["drop:p=0.5", "delay:p=0.5", "nan:at=30,for=20"])
+def test_faults_on_a_held_scheduler_are_named_never_unexplained(policy, fault):
+    """A lost answer or an invalid state makes the plant hold while the scheduler keeps its own
+    memory: every divergence from the held rollout is put down to the fault."""
+    options = SilOptions(make_config("virtual", f"test-{uuid.uuid4().hex}"), backend="c",
+                         faults=fault, seed=3)  # fmt: skip
+    report = run_sil(policy, ICS, options).to_dict()
+    assert report["error"] is None and report["complete"], report["error"]
+    assert sum(report["fault_counts"].values()) > 0
+    a = report["agreement_with_sim"]
+    assert a["unexplained"] == 0 and a["near_ties"] == 0, a
+    assert a["exact"] + a["fault_divergences"] + a["quantisation_flips"] == len(ICS), a
+    assert a["fault_divergences"] >= 1, a
