@@ -42,12 +42,13 @@ class SerialHub:
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
         sel.register(self.server, selectors.EVENT_READ)
+        self.server.setblocking(False)
         while not self.stop.is_set():
             for key, _ in sel.select(timeout=0.05):
+                # every connection already made joins before any byte is copied: a client that
+                # connected before another sent must not miss what it sent
+                self._accept_pending(sel)
                 if key.fileobj is self.server:
-                    client, _ = self.server.accept()
-                    self.clients.append(client)
-                    sel.register(client, selectors.EVENT_READ)
                     continue
                 src = key.fileobj
                 assert isinstance(src, socket.socket)
@@ -60,6 +61,16 @@ class SerialHub:
                     if dst is not src:
                         dst.sendall(data)
         sel.close()
+
+    def _accept_pending(self, sel: selectors.BaseSelector) -> None:
+        while True:
+            try:
+                client, _ = self.server.accept()
+            except BlockingIOError:
+                return
+            client.setblocking(True)
+            self.clients.append(client)
+            sel.register(client, selectors.EVENT_READ)
 
     def close(self) -> None:
         self.stop.set()
