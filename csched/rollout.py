@@ -12,7 +12,7 @@ from .errors import InputError
 from .params import SCHEDULER_WEIGHTS, ControllerGains, PlantParams, RewardWeights
 from .plant import DEFAULT_PLANT, as_states, failed, step
 from .reward import shaped_reward
-from .schedulers import Scheduler
+from .schedulers import Scheduler, reset_memory
 
 
 @dataclass
@@ -60,8 +60,7 @@ def rollout(
     """
     s = as_states(ics).copy()
     n = s.shape[0]
-    if callable(reset := getattr(scheduler, "reset", None)):
-        reset()  # a stateful scheduler (held selection, the oracle) starts new episodes
+    reset_memory(scheduler)
     k_max = plant.episode_steps if steps is None else steps
     states = np.empty((k_max + 1, n, 4))  # time-major while filled: each step writes one block
     states[0] = s

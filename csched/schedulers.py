@@ -57,6 +57,13 @@ NO_INDEX = -1
 """No controller: what `previous` is at the start of an episode (the C header's NO_INDEX)."""
 
 
+def reset_memory(chooser: object) -> None:
+    """Start new episodes: `chooser.reset()` for a scheduler or backend with memory (held
+    selection, the oracle); one without a `reset` needs nothing."""
+    if callable(reset := getattr(chooser, "reset", None)):
+        reset()
+
+
 def held_choice(logits: np.ndarray, previous: np.ndarray, margin: float) -> np.ndarray:
     """Held selection: the argmax of each row of `logits` (N, 3), except that the controller
     `previous` (N,) keeps running while the best logit beats its own by less than `margin`.

@@ -25,6 +25,7 @@ from tqdm import tqdm
 import csched as c
 from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST, summarize_episodes
+from csched.schedulers import reset_memory
 
 from .loading import LoadedScheduler
 from .oracle import OracleScheduler
@@ -75,8 +76,8 @@ def reset(scheduler: c.Scheduler, progress: bool = True) -> None:
     bar when `progress`; a held policy forgets its last indices)."""
     if isinstance(scheduler, OracleScheduler):
         scheduler.reset(progress=progress)
-    elif callable(forget := getattr(scheduler, "reset", None)):
-        forget()
+    else:
+        reset_memory(scheduler)
 
 
 def eval_time_us(

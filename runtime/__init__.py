@@ -18,7 +18,6 @@ from .backends import (
     backend_names,
     make_backend,
     register_backend,
-    reset_backend,
 )
 from .clock import NS_PER_S, Clock, FakeClock, MonotonicClock, wait_until
 from .closed_loop import (
@@ -71,7 +70,6 @@ __all__ = [
     "percentiles_us",
     "realtime_session",
     "register_backend",
-    "reset_backend",
     "resolve_fallback",
     "run_closed_loop",
     "summary_from_arrays",

@@ -11,14 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-import csched as c
 from csched.artifact import PolicyArtifact
 from csched.export import DEFAULT_PREFIX, CPolicy, build_shared, write_c_header
 
-from .backends import StateLike
+from .backends import HeldBackend, StateLike
 
 
-class CBackend:
+class CBackend(HeldBackend):
     """`select` through `csched.export.CPolicy` (`select_held` with a hysteresis margin, the
     header's own held selection); the library is cached by content hash."""
 
@@ -43,11 +42,7 @@ class CBackend:
             lib = build_shared(header, prefix, out_dir=work_dir, opt=opt)
         self.library = lib
         self.policy = CPolicy(lib, prefix)
-        self.margin = artifact.hysteresis
-        self.previous = c.NO_INDEX
-
-    def reset(self) -> None:
-        self.previous = c.NO_INDEX
+        super().__init__(artifact)
 
     def select(self, state: StateLike) -> int:
         """The index (NO_INDEX for a non-finite state, which the next call starts afresh from)."""

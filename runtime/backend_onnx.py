@@ -9,12 +9,11 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-import csched as c
 from csched.artifact import PolicyArtifact
 from csched.errors import OperationError
 from csched.export import export_onnx
 
-from .backends import StateLike, held_index
+from .backends import HeldBackend, StateLike, held_index
 
 
 def single_thread_session(model_path: str | Path) -> ort.InferenceSession:
@@ -30,7 +29,7 @@ def single_thread_session(model_path: str | Path) -> ort.InferenceSession:
         raise OperationError(f"onnxruntime cannot load {model_path}: {exc}") from None
 
 
-class OnnxBackend:
+class OnnxBackend(HeldBackend):
     """`select` by running the `index` output of the raw-state ONNX export; with a hysteresis
     margin the `logits` output, held by `csched.held_choice` (the graph has no memory)."""
 
@@ -47,11 +46,7 @@ class OnnxBackend:
             path = Path(work_dir) / f"{artifact.name}.onnx"
             self.session = single_thread_session(export_onnx(artifact, path, raw_state=True))
         self._state = np.zeros((1, 4), np.float32)
-        self.margin = artifact.hysteresis
-        self.previous = c.NO_INDEX
-
-    def reset(self) -> None:
-        self.previous = c.NO_INDEX
+        super().__init__(artifact)
 
     def select(self, state: StateLike) -> int:
         self._state[0] = state

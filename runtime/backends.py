@@ -41,11 +41,16 @@ class Backend(Protocol):
         ...
 
 
-def reset_backend(backend: object) -> None:
-    """`backend.reset()`, for a backend that has one (a memoryless one registered before held
-    selection may not: it needs none)."""
-    if callable(reset := getattr(backend, "reset", None)):
-        reset()
+class HeldBackend:
+    """The memory of a backend that holds: the artifact's margin and the index it returned last
+    (`c.NO_INDEX` at first and after `reset()`)."""
+
+    def __init__(self, artifact: PolicyArtifact) -> None:
+        self.margin = artifact.hysteresis
+        self.previous = c.NO_INDEX
+
+    def reset(self) -> None:
+        self.previous = c.NO_INDEX
 
 
 def held_index(logits: np.ndarray, previous: int, margin: float) -> int:
@@ -93,7 +98,7 @@ def make_backend(name: str, artifact: PolicyArtifact | str | Path, **options: An
     return getattr(importlib.import_module(module), cls)(as_artifact(artifact), **options)
 
 
-class TorchBackend:
+class TorchBackend(HeldBackend):
     """The artifact's torch layers, single-threaded, under inference mode.
 
     The layers' `forward` is called in sequence, skipping `nn.Module.__call__` and its hook
@@ -109,11 +114,7 @@ class TorchBackend:
         self.policy = artifact.policy.eval()
         self.layers = list(self.policy.net)
         self.plant = artifact.plant
-        self.margin = artifact.hysteresis
-        self.previous = c.NO_INDEX
-
-    def reset(self) -> None:
-        self.previous = c.NO_INDEX
+        super().__init__(artifact)
 
     def select(self, state: StateLike) -> int:
         obs = c.observe(np.asarray(state, dtype=np.float64).reshape(1, 4), self.plant)

@@ -16,8 +16,9 @@ import numpy as np
 
 import csched as c
 from csched.errors import ConfigError
+from csched.schedulers import reset_memory
 
-from .backends import Backend, reset_backend
+from .backends import Backend
 from .clock import NS_PER_S, Clock, wait_until
 from .loop import FixedStepLoop, LoopResult, Step, TickRecord
 from .plant_loop import EpisodeOutcome, PlantLoop, outcome_of, summary_of
@@ -140,7 +141,7 @@ def run_closed_loop(
         finished = len(sim.outcomes)
         sim.advance(output)
         if len(sim.outcomes) != finished:  # a new episode starts
-            reset_backend(backend)
+            reset_memory(backend)
         if on_tick is not None:
             on_tick(record)
 
@@ -149,6 +150,6 @@ def run_closed_loop(
         apply,
         duration_s=duration_s,
         warm=lambda: step(-1),
-        reset=lambda: reset_backend(backend),
+        reset=lambda: reset_memory(backend),
     )
     return ClosedLoopResult(result, sim, sim.summary(), inject_every)

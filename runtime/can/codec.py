@@ -22,7 +22,7 @@ import numpy as np
 
 from csched.errors import InputError
 from csched.params import CONTROLLERS
-from csched.schedulers import Scheduler
+from csched.schedulers import Scheduler, reset_memory
 
 STATE_ID, INDEX_ID, STATUS_ID, EPISODE_ID = 0x100, 0x101, 0x102, 0x103
 COUNTER_MODULO = 16
@@ -267,8 +267,7 @@ class QuantisedScheduler:
 
     def reset(self) -> None:
         """Reset the wrapped scheduler when it has memory (held selection)."""
-        if callable(reset := getattr(self.inner, "reset", None)):
-            reset()
+        reset_memory(self.inner)
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         return self.inner(quantise(states))

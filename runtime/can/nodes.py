@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 
 import can
 
-from ..backends import Backend, reset_backend
+from csched.schedulers import reset_memory
+
+from ..backends import Backend
 from ..clock import Clock, MonotonicClock
 from ..stats import percentiles_us
 from .bus import CanPort
@@ -112,7 +114,7 @@ class SchedulerNode:
         except FrameError as exc:
             self.stats.rejected[exc.kind] += 1
             return
-        reset_backend(self.backend)
+        reset_memory(self.backend)
 
     def serve(self, stop: threading.Event, poll_s: float = 0.05) -> NodeStats:
         """Receive and answer until `stop` is set (checked every `poll_s`); returns the stats."""
