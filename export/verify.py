@@ -2,8 +2,9 @@
 
 Index agreement must be 100 % outside ties, outputs within LOGIT_TOL x scale, forces within
 FORCE_TOL (see `reference`). Held selection (the policy's hysteresis margin) must agree with
-`csched.held_choice` on torch's logits for every state x previous index, outside held ties. The int8 header is checked against its numpy emulation and reported
-against the float policy, in closed loop too (`int8_study`).
+`csched.held_choice` on torch's logits for every state x previous index, outside held ties.
+The int8 header is checked against its numpy emulation and reported against the float policy,
+in closed loop too (`int8_study`).
 """
 
 from __future__ import annotations
