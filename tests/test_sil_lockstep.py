@@ -10,6 +10,7 @@ import uuid
 
 import numpy as np
 import pytest
+from held_policy import held_policy
 
 import csched as c
 from csched.firmware_sim import FirmwareConfig, SilOptions, run_sil
@@ -188,12 +189,15 @@ def test_socketcan_on_vcan0(policy_file):
     assert d["agreement_with_sim"]["unexplained"] == 0
 
 
-def test_realtime_mode_runs_on_the_fixed_step_loop(policy_file):
+@pytest.mark.parametrize("held", [False, True], ids=["argmax", "held"])
+def test_realtime_mode_runs_on_the_fixed_step_loop(policy_file, tmp_path, held):
     """Every period is either answered in time or one missed period of the shared rules, on a
-    quiet machine or a starved one (no latch here: N = the episode length)."""
+    quiet machine or a starved one (no latch here: N = the episode length); a held scheduler
+    (it keeps its controller at 7 of these 50 steps) agrees with the simulation or a miss
+    explains why not."""
     fw = FirmwareConfig(mode="realtime", steps=50, deadline_s=0.008, fallback_after=50)
     opts = SilOptions(virtual(), backend="torch", firmware=fw, keep_trajectories=True)
-    report = run_sil(policy_file, c.benchmark_ics(2)[1:], opts)
+    report = run_sil(held_policy(tmp_path) if held else policy_file, c.benchmark_ics(2)[1:], opts)
     rec = report.records[0]
     n = rec.length  # 50, or fewer where misses (held indices) let the pole fall
     assert report.error is None and rec.fallback_step is None and (n == 50 or rec.failed)
@@ -204,3 +208,6 @@ def test_realtime_mode_runs_on_the_fixed_step_loop(policy_file):
     assert rec.sent == rec.accepted + rec.lost + rec.rejected["late"]
     assert rec.accepted >= 1  # the loop really exchanged frames at 100 Hz
     assert 0 < report.to_dict()["rtt_us"]["p50"] < 8000
+    agreement = report.to_dict()["agreement_with_sim"]
+    assert agreement["unexplained"] == 0, agreement
+    assert rec.misses or agreement["exact"] == 1, agreement  # no miss: the simulation's indices
