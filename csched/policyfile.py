@@ -73,14 +73,14 @@ DIGEST_SCHEME = "csched-digest-v1"
 """Names the canonical encoding hashed into `digest` (see `content_digest`)."""
 
 
-def read_torch_file(path: str | Path) -> tuple[Any, bytes]:
+def read_torch_file(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> tuple[Any, bytes]:
     """Load a torch file with weights_only=True after the file and zip checks; (object, bytes).
 
-    Raises PolicyFileError for a missing, special, oversized or unreadable file, junk bytes,
-    a zip entry whose CRC fails (a damaged file), or a pickle whose loading could run code.
+    Raises PolicyFileError for a missing, special, unreadable or over `max_bytes` file, junk
+    bytes, a zip entry whose CRC fails (a damaged file), or a pickle whose loading could run code.
     """
     path = Path(path)
-    data = read_regular_file(path, MAX_FILE_BYTES, PolicyFileError)
+    data = read_regular_file(path, max_bytes, PolicyFileError)
     check_archive(path, data)
     try:
         return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True), data

@@ -20,6 +20,7 @@ from csched.trainer.callbacks import Callback
 from csched.trainer.cli import main
 from csched.trainer.config import TrainConfig, resolve_config
 from csched.trainer.dagger import DAggerTrainer
+from csched.trainer.dagger_state import state_path
 from csched.trainer.errors import TrainingConfigError
 
 
@@ -73,8 +74,9 @@ def test_save_load_and_hidden_widths(tmp_path):
     assert art.trainer["algorithm"] == "dagger" and art.trainer["generations"] == 1
     obs = c.observe(c.benchmark_ics(20))
     np.testing.assert_array_equal(tr.predict(obs), art.scheduler()(c.benchmark_ics(20)))
+    state_path(path).unlink()  # the weights alone (tests/test_dagger_state.py: the whole run)
     again = DAggerTrainer.load(path)
-    assert again.iteration == 1 and again.driver() == "net"
+    assert again.iteration == 1 and again.driver() == "net" and not again.continues_run
     with pytest.raises(TrainingConfigError, match="hidden widths 16,16"):
         DAggerTrainer.load(path, dagger_config())
     # resumed, the saved network is validated first and competes: the run never ends worse

@@ -60,6 +60,11 @@ class Trainer(abc.ABC):
         resumed = dict(resumed or {})
         self.resumed_from: str | None = resumed.get("sha256")
         self.resume_changes: dict[str, tuple[Any, Any]] = resumed.get("changes", {})
+        self.resume_notes: list[str] = []
+        """What a resumed run continues with, beyond its weights (said by csched-train)."""
+        self.continues_run = False
+        """A resumed run whose whole state was restored: its start was validated and logged
+        before, so it is not validated again."""
 
     @classmethod
     def algorithms(cls) -> str:
@@ -97,7 +102,7 @@ class Trainer(abc.ABC):
     def validate_start(self, callback: Callback, validate: Callable[[], dict[str, float]]) -> None:
         """A resumed run validates the network it continues from as its first logged row, and
         that network competes for the saved file: the run never saves one that validates worse."""
-        if not self.resumed_from or self.history:
+        if not self.resumed_from or self.history or self.continues_run:
             return
         figures = validate()
         if figures:

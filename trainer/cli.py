@@ -102,6 +102,8 @@ def _main(argv: Sequence[str] | None) -> int:
         )
     for key, (old, new) in trainer.resume_changes.items():
         print(f"{PROG}: resuming with {key} = {new} (was {old})", file=sys.stderr)
+    for note in trainer.resume_notes:
+        print(f"{PROG}: {note}", file=sys.stderr)
     log = TrainingLog(log_dir / f"{out.stem}.train.csv", log_dir / f"{out.stem}.curve.png",
                       commit_on_end=False)  # fmt: skip
     try:

@@ -37,7 +37,8 @@ from csched.evaluation.oracle import FAILS_ABOVE
 from .base import NetworkTrainer
 from .budget import Budget
 from .callbacks import Callback, CallbackLike, as_callback
-from .config import resolve_config
+from .config import TrainConfig, resolve_config
+from .dagger_state import DAggerState, read_state, state_path, write_state
 from .population import set_flat
 from .validation import validation_ics
 
@@ -70,6 +71,8 @@ class DAggerTrainer(NetworkTrainer):
         self.iteration = int(resumed.get("generations", 0))
         self.elapsed_s = float(resumed.get("elapsed_s", 0.0))
         self._hard: np.ndarray | None = None
+        self.snapshot: DAggerState | None = None
+        """The run's state after the last whole iteration, written beside the policy file."""
 
     def progress_start(self) -> int:
         return self.iteration
@@ -224,7 +227,56 @@ class DAggerTrainer(NetworkTrainer):
         }
         record.update(self.validate())
         record["elapsed_s"] = self.elapsed_s + time.perf_counter() - t0
+        self.snapshot = self.loop_state(record["elapsed_s"])
         return record
+
+    # --- the run's state, for --resume ----------------------------------------------------
+    def loop_state(self, elapsed_s: float) -> DAggerState:
+        """What the next iteration starts from, copied (a later signal may stop one midway)."""
+        adam = self.optimizer.state_dict()["state"]
+        names = [name for name, _ in self.policy.named_parameters()]
+        hard = (
+            torch.zeros((0, 4), dtype=torch.float64)
+            if self._hard is None
+            else torch.from_numpy(self._hard)
+        )
+        return DAggerState(
+            iteration=self.iteration,
+            elapsed_s=elapsed_s,
+            network={k: v.detach().clone() for k, v in self.policy.state_dict().items()},
+            adam_step=int(adam[0]["step"]),
+            adam_exp_avg={n: adam[i]["exp_avg"].clone() for i, n in enumerate(names)},
+            adam_exp_avg_sq={n: adam[i]["exp_avg_sq"].clone() for i, n in enumerate(names)},
+            rng=dict(self.rng.bit_generator.state),
+            batch_rng=self.batch_gen.get_state(),
+            obs=torch.cat(self.obs),
+            labels=torch.cat(self.labels),
+            weights=torch.cat(self.weights),
+            hard_pool=hard.clone(),
+        )  # fmt: skip
+
+    def restore(self, state: DAggerState) -> None:
+        """Continue the run `state` holds: its last network, Adam's moments, generators, data
+        set, counters and best-so-far."""
+        self.policy.load_state_dict(state.network)
+        names = [name for name, _ in self.policy.named_parameters()]
+        moments = {i: {"step": torch.tensor(float(state.adam_step)), "exp_avg": state.adam_exp_avg[n],
+                       "exp_avg_sq": state.adam_exp_avg_sq[n]} for i, n in enumerate(names)}  # fmt: skip
+        self.optimizer.load_state_dict(
+            {"state": moments, "param_groups": self.optimizer.state_dict()["param_groups"]}
+        )
+        self.rng.bit_generator.state = state.rng
+        self.batch_gen.set_state(state.batch_rng)
+        self.obs, self.labels, self.weights = [state.obs], [state.labels], [state.weights]
+        self._hard = state.hard_pool.numpy() if len(state.hard_pool) else None
+        self.iteration, self.elapsed_s = state.iteration, state.elapsed_s
+        if state.best:
+            meta = {k: v for k, v in state.best.items() if k != "network"}
+            self.keeper.best = {"key": self.rank(meta), "payload": state.best["network"], **meta}
+        self.keeper.candidates = state.candidates
+        self.history = [state.selected_row] if state.selected_row else []
+        self.snapshot = state
+        self.continues_run = True
 
     # --- the common trainer shape ---------------------------------------------------------
     def learn(self, budget: Budget, callback: CallbackLike = None) -> DAggerTrainer:
@@ -297,6 +349,38 @@ class DAggerTrainer(NetworkTrainer):
         }
 
     def save(self, path: str | Path) -> Path:
+        """The policy file (the best network), and beside it the run's state (`state_path`);
+        none, and an older one removed, when no iteration finished or a CEM fine-tune followed
+        the last one."""
         art = c.save_policy(path, self.policy, "index", self.trainer_info(), self.plant,
                             self.gains, self.settings.hysteresis)  # fmt: skip
+        snap = self.snapshot
+        if snap is not None and snap.iteration == self.iteration:
+            best = self.keeper.best
+            snap.best = None if best is None else {
+                "network": best["payload"], **self.keeper.summary()}  # fmt: skip
+            snap.candidates, snap.selected_row = self.keeper.candidates, self.selected_record()
+            write_state(state_path(path), snap, art.sha256)
+        else:
+            state_path(path).unlink(missing_ok=True)
         return Path(art.path or path)
+
+    @classmethod
+    def load(cls, path: str | Path, config: TrainConfig | None = None) -> DAggerTrainer:
+        """Continue from a saved policy and, when its run state lies beside it, the run itself."""
+        config, art, resumed = cls.saved_policy(path, config)
+        trainer = cls(config, art.policy, resumed, art.plant, art.gains)
+        where = state_path(path)
+        if not where.exists():
+            trainer.resume_notes.append(
+                f"no run state beside {path} ({where.name}): the refits start from the new "
+                "labels alone, from the kept network"
+            )
+            return trainer
+        shapes = {k: tuple(v.shape) for k, v in trainer.policy.state_dict().items()}
+        trainer.restore(read_state(where, shapes, art.sha256))
+        trainer.resume_notes.append(
+            f"continuing the run in {where}: iteration {trainer.iteration}, "
+            f"{sum(len(t) for t in trainer.labels)} samples"
+        )
+        return trainer
