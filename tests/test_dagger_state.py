@@ -4,6 +4,7 @@ refused in one line that says how to go on."""
 
 from __future__ import annotations
 
+import csv
 import shutil
 
 import pytest
@@ -51,6 +52,23 @@ def test_a_resumed_run_is_the_run_it_continues_to_the_bit(tmp_path):
     assert a.trainer["selected"] == b.trainer["selected"]
     assert a.trainer["samples"] == b.trainer["samples"] == len(again.snapshot.labels)
     assert b.trainer["generations"] == 4
+
+
+def test_a_resumed_runs_log_reads_as_the_whole_runs(tmp_path):
+    args = ["dagger", "--rollouts", "4", "--label-every", "50", "--label-horizon", "100",
+            "--epochs", "3", "--validation-ics", "8", "--no-eval", "--no-progress"]  # fmt: skip
+    whole, half = tmp_path / "whole.pt", tmp_path / "half.pt"
+    assert main([*args, "--generations", "4", "--out", str(whole)]) == 0
+    assert main([*args, "--generations", "2", "--out", str(half)]) == 0
+    assert main([*args, "--generations", "2", "--resume", str(half), "--out", str(half)]) == 0
+
+    def rows(path):
+        with path.with_suffix(".train.csv").open(newline="") as fh:
+            return [{k: v for k, v in r.items() if k not in TIMING} for r in csv.DictReader(fh)]
+
+    assert [r["iteration"] for r in rows(half)] == ["1", "2", "3", "4"]
+    assert rows(half) == rows(whole)
+    assert _equal(c.load_policy(whole).policy.state_dict(), c.load_policy(half).policy.state_dict())
 
 
 def test_without_its_state_a_resumed_run_says_it_restarts_the_data_set(tmp_path, capsys):

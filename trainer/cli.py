@@ -104,8 +104,13 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"{PROG}: resuming with {key} = {new} (was {old})", file=sys.stderr)
     for note in trainer.resume_notes:
         print(f"{PROG}: {note}", file=sys.stderr)
+    earlier = None
+    if args.resume:  # the resumed file's log, found as this run finds its own
+        earlier = (Path(args.log_dir) if args.log_dir else args.resume.parent) / (
+            f"{args.resume.stem}.train.csv"
+        )
     log = TrainingLog(log_dir / f"{out.stem}.train.csv", log_dir / f"{out.stem}.curve.png",
-                      commit_on_end=False)  # fmt: skip
+                      commit_on_end=False, earlier=earlier)  # fmt: skip
     try:
         trainer.learn(budget, [log, ProgressBar(budget, disable=args.no_progress)])
         saved = trainer.save(out)

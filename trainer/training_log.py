@@ -21,13 +21,20 @@ class TrainingLog(Callback):
     the CSV and draws the PNG, so a run that is killed never truncates the previous run's log.
     A record sent again with the same update count (the final validation) is merged into its row.
     With `commit_on_end=False` the caller commits after saving the policy (as `csched-train`
-    does), so a policy file and its log always belong together.
+    does), so a policy file and its log always belong together. `earlier` is the log of the run
+    a resumed trainer continues (`continues_run`): its rows up to the resume point come first,
+    so the log reads as one run's.
     """
 
     def __init__(
-        self, csv_path: str | Path, png_path: str | Path | None = None, commit_on_end: bool = True
+        self,
+        csv_path: str | Path,
+        png_path: str | Path | None = None,
+        commit_on_end: bool = True,
+        earlier: str | Path | None = None,
     ) -> None:
         self.csv_path = Path(csv_path)
+        self.earlier = Path(earlier) if earlier else None
         self.png_path = Path(png_path) if png_path else None
         self.commit_on_end = commit_on_end
         self.rows: list[Record] = []
@@ -47,6 +54,18 @@ class TrainingLog(Callback):
         self._fh = self._stack.enter_context(tmp.open("w", newline=""))
         self._writer = csv.DictWriter(self._fh, self.fields, extrasaction="ignore")
         self._writer.writeheader()
+        if getattr(trainer, "continues_run", False):
+            for row in self._earlier_rows(trainer.progress_start()):
+                self._writer.writerow(row)
+                self.rows.append({k: _number(v) for k, v in row.items()})
+
+    def _earlier_rows(self, upto: int) -> list[dict[str, str]]:
+        """The earlier log's rows up to update `upto`, as written (none when it is missing)."""
+        if self.earlier is None or not self.earlier.is_file():
+            return []
+        with self.earlier.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        return [r for r in rows if (x := _number(r.get(self.x_key))) is not None and x <= upto]
 
     def on_update(self, trainer: Any, record: Record) -> bool:
         pending = self._pending
@@ -87,6 +106,17 @@ class TrainingLog(Callback):
 
 class _Discarded(Exception):
     """Thrown into the temporary file's context so it is removed, not renamed."""
+
+
+def _number(text: str | None) -> Any:
+    """A CSV cell back as a number where it is one (None where empty)."""
+    if not text:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return int(value) if value.is_integer() and "." not in text and "e" not in text else value
 
 
 def _fmt(value: Any) -> Any:
