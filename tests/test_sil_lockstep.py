@@ -193,8 +193,8 @@ def test_socketcan_on_vcan0(policy_file):
 def test_realtime_mode_runs_on_the_fixed_step_loop(policy_file, tmp_path, held):
     """Every period is either answered in time or one missed period of the shared rules, on a
     quiet machine or a starved one (no latch here: N = the episode length); a held scheduler
-    (it keeps its controller at 7 of these 50 steps) agrees with the simulation or a miss
-    explains why not."""
+    (models/dagger.pt at 0.25: on this episode it keeps controllers its argmax would leave)
+    agrees with the simulation or a miss explains why not."""
     fw = FirmwareConfig(mode="realtime", steps=50, deadline_s=0.008, fallback_after=50)
     opts = SilOptions(virtual(), backend="torch", firmware=fw, keep_trajectories=True)
     report = run_sil(held_policy(tmp_path) if held else policy_file, c.benchmark_ics(2)[1:], opts)

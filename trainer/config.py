@@ -266,7 +266,7 @@ class CSNNSettings:
 class DAggerSettings:
     """Oracle distillation: roll out the net, label its states with the oracle, refit, repeat."""
 
-    rollouts: int = setting(100, "int", "ICs (benchmark box) rolled out per iteration",
+    rollouts: int = setting(200, "int", "ICs (benchmark box) rolled out per iteration",
                             flag="--rollouts", low=1)  # fmt: skip
     hard_rollouts: int = setting(0, "int", "extra ICs per iteration from the hard pool (VF "
                                  "fails, the oracle holds)", flag="--hard-rollouts", low=0)  # fmt: skip

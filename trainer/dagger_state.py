@@ -28,8 +28,8 @@ from csched.policyfile import Checker, read_torch_file
 STATE_FORMAT = "csched-dagger-state"
 STATE_VERSION = 1
 MAX_STATE_BYTES = 1024 * MiB
-"""A sample is 32 bytes (5 float32 observations, an int64 label, a float32 weight): 141,000
-samples after the default 32 iterations are 4.5 MB."""
+"""A sample is 32 bytes (5 float32 observations, an int64 label, a float32 weight): the
+default 32 iterations label about 286,000 samples, 9.2 MB."""
 ADVICE = "; delete it to resume from the policy's weights alone"
 FIELDS = (
     "format", "version", "policy_sha256", "iteration", "elapsed_s", "network", "adam_step",
