@@ -107,10 +107,11 @@ def _rewrite(path, **fields) -> None:
         (lambda p: _rewrite(p, policy_sha256="0" * 64), "another run of this policy file"),
         (lambda p: _rewrite(p, labels=torch.full((80,), 7)), "not a controller"),
         (lambda p: _rewrite(p, weights=torch.zeros(3)), "weights: must be"),
+        (lambda p: _rewrite(p, weights=-torch.ones(80)), "negative loss weight"),
         (lambda p: _rewrite(p, rng="{}"), "not a PCG64 generator state"),
         (lambda p: _rewrite(p, batch_rng=torch.zeros(4, dtype=torch.uint8)), "not a torch gen"),
     ],
-    ids=["truncated", "foreign", "other-run", "label", "weights", "rng", "torch-rng"],
+    ids=["truncated", "foreign", "other-run", "label", "weights", "negative", "rng", "torch-rng"],
 )
 def test_a_damaged_or_mismatched_state_is_refused_naming_the_field(saved, change, message):
     path, config = saved

@@ -63,7 +63,7 @@ class DAggerState:
     weights: torch.Tensor
     hard_pool: torch.Tensor
     best: dict[str, Any] | None = None
-    """The keeper's best: `network` (a state dict) and `meta` (its scores and iteration)."""
+    """The keeper's best: its weights (`network`, a state dict) beside its scores and iteration."""
     candidates: int = 0
     selected_row: dict[str, Any] | None = None
     """The log row of the kept network, for the summary of a run that resumes after it."""
@@ -116,7 +116,7 @@ def read_state(
         batch_rng=ck.torch_rng(doc["batch_rng"], "batch_rng"),
         obs=obs,
         labels=ck.labels(doc["labels"], "labels", n),
-        weights=ck.array(doc["weights"], "weights", torch.float32, (n,)),
+        weights=ck.weights(doc["weights"], "weights", n),
         hard_pool=ck.array(doc["hard_pool"], "hard_pool", torch.float64, (-1, 4)),
         best=None if best is None else ck.best(raw["best"], best, shapes),
         candidates=ck.integer(doc["candidates"], "candidates", 0),
@@ -155,6 +155,12 @@ class _StateChecker(Checker):
         out = self.array(value, where, torch.int64, (n,))
         if n and not bool(((out >= 0) & (out < len(c.CONTROLLERS))).all()):
             raise self.fail(where, "holds an index that is not a controller")
+        return out
+
+    def weights(self, value: object, where: str, n: int) -> torch.Tensor:
+        out = self.array(value, where, torch.float32, (n,))
+        if n and not bool((out >= 0).all()):
+            raise self.fail(where, "holds a negative loss weight")
         return out
 
     def rng_state(self, value: object, where: str) -> dict[str, Any]:
