@@ -71,6 +71,24 @@ def test_a_resumed_runs_log_reads_as_the_whole_runs(tmp_path):
     assert _equal(c.load_policy(whole).policy.state_dict(), c.load_policy(half).policy.state_dict())
 
 
+def test_a_damaged_earlier_log_loses_only_its_bad_rows(tmp_path):
+    from types import SimpleNamespace
+
+    from csched.trainer.training_log import TrainingLog
+
+    earlier = tmp_path / "old.train.csv"
+    earlier.write_bytes(b"iteration,agreement\n1,0.5\nx\xff,0.6\n3,0.7\n9,0.9\n")
+    trainer = SimpleNamespace(log_fields=("iteration", "agreement"), x_key="iteration",
+                              curve_keys=("agreement",), algorithm="dagger", seed=0,
+                              continues_run=True, progress_start=lambda: 3)  # fmt: skip
+    log = TrainingLog(tmp_path / "new.train.csv", commit_on_end=False, earlier=earlier)
+    log.on_start(trainer)
+    log.on_end(trainer)
+    log.commit()
+    with (tmp_path / "new.train.csv").open(newline="") as fh:
+        assert [r["agreement"] for r in csv.DictReader(fh)] == ["0.5", "0.7"]
+
+
 def test_without_its_state_a_resumed_run_says_it_restarts_the_data_set(tmp_path, capsys):
     args = ["dagger", "--generations", "1", "--rollouts", "3", "--label-every", "50",
             "--epochs", "2", "--validation-ics", "4", "--no-eval", "--no-progress"]  # fmt: skip

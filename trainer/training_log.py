@@ -60,12 +60,14 @@ class TrainingLog(Callback):
                 self.rows.append({k: _number(v) for k, v in row.items()})
 
     def _earlier_rows(self, upto: int) -> list[dict[str, str]]:
-        """The earlier log's rows up to update `upto`, as written (none when it is missing)."""
+        """The earlier log's rows up to update `upto`, as written (none when it is missing; a
+        row whose update count is not a number is left out)."""
         if self.earlier is None or not self.earlier.is_file():
             return []
-        with self.earlier.open(newline="") as fh:
+        with self.earlier.open(newline="", errors="replace") as fh:
             rows = list(csv.DictReader(fh))
-        return [r for r in rows if (x := _number(r.get(self.x_key))) is not None and x <= upto]
+        return [r for r in rows
+                if isinstance(x := _number(r.get(self.x_key)), int | float) and x <= upto]  # fmt: skip
 
     def on_update(self, trainer: Any, record: Record) -> bool:
         pending = self._pending
