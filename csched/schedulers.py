@@ -104,6 +104,11 @@ class HeldMemory:
         self.previous = np.asarray(index, np.int64)
         return self.previous.copy()
 
+    def choose(self, logits: np.ndarray, margin: float) -> np.ndarray:
+        """`held_choice` of `logits` (N, 3) after the indices remembered for this batch;
+        remembers (and returns) the picks."""
+        return self.keep(held_choice(logits, self.last(len(logits)), margin))
+
 
 class PolicyScheduler:
     """A trained `SchedulerPolicy`: observe, forward, argmax (or f_max * tanh for force policies).
@@ -138,5 +143,4 @@ class PolicyScheduler:
             return (self.plant.f_max * torch.tanh(out[:, 0])).double().numpy()
         if not self.hysteresis:
             return torch.argmax(out, dim=1).numpy()
-        previous = self.memory.last(len(states))
-        return self.memory.keep(held_choice(out.numpy(), previous, self.hysteresis))
+        return self.memory.choose(out.numpy(), self.hysteresis)

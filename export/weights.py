@@ -12,7 +12,7 @@ from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
 from csched.initial import box_ics
 from csched.observation import observe
-from csched.schedulers import HeldMemory, held_choice
+from csched.schedulers import HeldMemory
 
 INT8_MAX = 127
 CALIBRATION_N = 20_000
@@ -149,8 +149,7 @@ class NumpyScheduler:
             return self.plant.f_max * np.tanh(out[:, 0].astype(np.float64))
         if not self.hysteresis:
             return np.argmax(out, axis=1)
-        previous = self.memory.last(len(states))
-        return self.memory.keep(held_choice(out, previous, self.hysteresis))
+        return self.memory.choose(out, self.hysteresis)
 
 
 def source_sha256(artifact: PolicyArtifact) -> str:
