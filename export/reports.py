@@ -8,7 +8,14 @@ from typing import Any
 
 from .cortexm import MACHINE as MACHINE_NAME
 from .nonfinite import NonFiniteCheck
-from .reference import FORCE_TOL, INT8_AGREEMENT_GOAL, INT8_FAILURE_GOAL, LOGIT_TOL, TIE_GAP
+from .reference import (
+    FORCE_TOL,
+    HELD_PREVIOUS,
+    INT8_AGREEMENT_GOAL,
+    INT8_FAILURE_GOAL,
+    LOGIT_TOL,
+    TIE_GAP,
+)
 
 
 @dataclass
@@ -188,7 +195,7 @@ class VerifySummary:
                 ""
                 if t.held_mismatches is None
                 else f", {t.held_mismatches} held mismatches ({t.held_tie_mismatches} in ties) "
-                f"on {4 * t.states} state x previous pairs"
+                f"on {len(HELD_PREVIOUS) * t.states} state x previous pairs"
             )
             steps = (
                 ""
