@@ -20,6 +20,7 @@ weighs `critical_weight` in the loss (cost-sensitive imitation, as in AggreVaTe)
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -195,8 +196,7 @@ class DAggerTrainer(NetworkTrainer):
         ref = c.summarize(c.rollout(c.REFERENCE_IC[None], sched, plant=self.plant,
                                     gains=self.gains))  # fmt: skip
         val["val_ref_switches"] = math.inf if ref.fail_rate else float(ref.switches_per_episode)
-        state = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
-        self.keeper.offer(state, val, **{"iteration": self.iteration, **meta})
+        self.keeper.offer(self.network_copy(), val, **{"iteration": self.iteration, **meta})
         return val
 
     def _iteration(self, t0: float) -> dict[str, Any]:
@@ -230,6 +230,10 @@ class DAggerTrainer(NetworkTrainer):
         self.snapshot = self.loop_state(record["elapsed_s"])
         return record
 
+    def network_copy(self) -> dict[str, torch.Tensor]:
+        """A copy of the network's weights, which later refits leave alone."""
+        return {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
+
     # --- the run's state, for --resume ----------------------------------------------------
     def loop_state(self, elapsed_s: float) -> DAggerState:
         """What the next iteration starts from, copied (a later signal may stop one midway)."""
@@ -243,7 +247,7 @@ class DAggerTrainer(NetworkTrainer):
         return DAggerState(
             iteration=self.iteration,
             elapsed_s=elapsed_s,
-            network={k: v.detach().clone() for k, v in self.policy.state_dict().items()},
+            network=self.network_copy(),
             adam_step=int(adam[0]["step"]),
             adam_exp_avg={n: adam[i]["exp_avg"].clone() for i, n in enumerate(names)},
             adam_exp_avg_sq={n: adam[i]["exp_avg_sq"].clone() for i, n in enumerate(names)},
@@ -357,10 +361,10 @@ class DAggerTrainer(NetworkTrainer):
         snap = self.snapshot
         if snap is not None and snap.iteration == self.iteration:
             best = self.keeper.best
-            snap.best = None if best is None else {
-                "network": best["payload"], **self.keeper.summary()}  # fmt: skip
-            snap.candidates, snap.selected_row = self.keeper.candidates, self.selected_record()
-            write_state(state_path(path), snap, art.sha256)
+            kept = None if best is None else {"network": best["payload"], **self.keeper.summary()}
+            state = dataclasses.replace(snap, best=kept, candidates=self.keeper.candidates,
+                                        selected_row=self.selected_record())  # fmt: skip
+            write_state(state_path(path), state, art.sha256)
         else:
             state_path(path).unlink(missing_ok=True)
         return Path(art.path or path)
