@@ -15,6 +15,8 @@ from csched.observation import OBS_MAP_ID, OBS_NAMES
 from csched.params import CONTROLLERS
 
 from .cgen import c_array, c_int, check_prefix
+from .kernel_table import choose_variant
+from .kernels import Variant, asm_dense, blocked_weights, clobbers
 from .render import render
 from .weights import Dense, dense_layers, source_sha256
 
@@ -37,14 +39,18 @@ class LayerText:
     arrays: str
     src: str
     dst: str
+    variant: Variant
+    asm: list[str]
+    clobbers: str
 
 
-def _arrays(p: str, k: int, layer: Dense) -> str:
-    """Weights transposed to [in][out] so the inner loop runs over outputs, then the bias."""
+def _arrays(p: str, k: int, layer: Dense, variant: Variant) -> str:
+    """Float weights in the kernel's read order (`kernels.blocked_weights`), int8 ones
+    transposed to [in][out] so the inner loop runs over outputs; then the bias."""
     shape = (layer.n_in, layer.n_out)
     quant = layer.int8
     if quant is None:
-        w = c_array("static const float", f"{p}_W{k}", layer.weight.T.ravel(), shape)
+        w = c_array("static const float", f"{p}_W{k}", blocked_weights(layer.weight, variant.block))
     else:
         q = c_array("static const int8_t", f"{p}_Q{k}", quant[0].T.ravel(), shape, 16, c_int)
         w = q + "\n" + c_array("static const float", f"{p}_S{k}", quant[1])
@@ -56,8 +62,14 @@ def _layers(p: str, layers: list[Dense]) -> list[LayerText]:
     for k, layer in enumerate(layers):
         src = "obs" if k == 0 else f"h{k - 1}"
         dst = "logits" if k == len(layers) - 1 else f"h{k}"
-        arrays = _arrays(p, k, layer)
-        out.append(LayerText(k, layer.n_in, layer.n_out, layer.int8 is not None, arrays, src, dst))
+        variant = choose_variant(layer.n_in, layer.n_out)
+        arrays = _arrays(p, k, layer, variant)
+        out.append(
+            LayerText(
+                k, layer.n_in, layer.n_out, layer.int8 is not None, arrays, src, dst, variant,
+                asm_dense(layer.n_in, layer.n_out, variant), clobbers(variant),
+            )
+        )  # fmt: skip
     return out
 
 
@@ -76,6 +88,7 @@ def generate_c_header(
     """The header text for `artifact`: pure, and byte-identical for the same policy and options."""
     p = check_prefix(prefix)
     layers = dense_layers(artifact, int8)
+    texts = _layers(p, layers)
     is_force = artifact.action_kind == "force"
     plant = artifact.plant
     period_us = round(plant.period * 1e6)
@@ -107,7 +120,7 @@ def generate_c_header(
         period_us=period_us,
         plant=plant,
         gains=artifact.gains,
-        layers=_layers(p, layers),
+        layers=texts,
         has_int8=any(layer.int8 is not None for layer in layers),
         has_float=any(layer.int8 is None for layer in layers),
     )

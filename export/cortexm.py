@@ -66,6 +66,7 @@ class TargetRun:
     nonfinite_held_rows: np.ndarray  # the probes' held rows, as in csched.export.nonfinite
     step_instructions: float  # per step call
     step_held_instructions: float  # per step_held call, each with the index returned before
+    fused: bool  # the header's P_FUSED on the target: one rounding per multiply-add
 
 
 def missing_tools() -> list[str]:
@@ -235,9 +236,9 @@ def _parse(
         [[_bits(v) if k % 3 == 2 else int(v) for k, v in enumerate(r[2:])] for r in held_probes]
     )
     held_indices = None if is_force else np.array([r[2:] for r in held], np.int64)
-    t_policy, t_cal, loops, t_step, t_held = (int(v) for v in timing[0][1:])
+    t_policy, t_cal, loops, t_step, t_held, fused = (int(v) for v in timing[0][1:])
     per_tick = 2 * loops / max(t_cal, 1)
     return TargetRun(
         indices, outputs, t_policy * per_tick / n, size, elf_bytes, nonfinite, held_indices,
-        nonfinite_held, t_step * per_tick / n, t_held * per_tick / n,
+        nonfinite_held, t_step * per_tick / n, t_held * per_tick / n, bool(fused),
     )  # fmt: skip

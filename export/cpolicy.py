@@ -60,6 +60,7 @@ class CPolicy:
         self.is_force = not hasattr(self.lib, f"{self.prefix}_ffi_select")
         self.n_out = int(self._fn("n_out", ctypes.c_int32)())
         self.hysteresis = float(self._fn("hysteresis", ctypes.c_float)())  # <P>_HYSTERESIS
+        self.fused = bool(self._fn("fused", ctypes.c_int32)())  # <P>_FUSED of this build
         self._state = np.zeros(4, np.float32)
         self._state_ptr = _ptr(self._state, _F)
         self._u = ctypes.c_float()

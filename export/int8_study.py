@@ -12,7 +12,7 @@ from csched.rollout import rollout
 from csched.schedulers import Scheduler
 
 from .cpolicy import CPolicy, CScheduler
-from .reference import Reference
+from .reference import c_reference
 from .reports import Int8Report
 from .weights import NumpyScheduler
 
@@ -38,7 +38,7 @@ def int8_report(
 
     c_diff, c_mism, c_held = None, None, None
     if c_policy is not None:
-        ref = Reference.build(artifact, states, q.logits(states))
+        ref = c_reference(artifact, states, c_policy.fused, int8=True)
         c_out = c_policy.logits_batch(c_policy.observe_batch(states))
         index = None if artifact.action_kind == "force" else c_policy.select_batch(states)
         c_mism, _, _, c_diff = ref.compare(c_out, index)

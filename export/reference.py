@@ -21,7 +21,7 @@ from csched.params import CONTROLLERS
 from csched.schedulers import held_choice
 
 from .cheader import NO_INDEX
-from .weights import dense_layers
+from .weights import NumpyScheduler, dense_layers
 
 if TYPE_CHECKING:
     from .cpolicy import CPolicy
@@ -135,3 +135,12 @@ class Held:
         """`compare` for a backend that gives logits only (the caller applies the rule)."""
         z = np.tile(np.asarray(logits, np.float32), (len(HELD_PREVIOUS), 1))
         return self.compare(held_choice(z, self.previous, margin))
+
+
+def c_reference(
+    artifact: PolicyArtifact, states: np.ndarray, fused: bool, int8: bool = False
+) -> Reference:
+    """The reference a compiled header is judged by: what the C computes (its order of sums,
+    one rounding per multiply-add when its build has `P_FUSED` 1, int8 layers as the int8 C)."""
+    emulated = NumpyScheduler(artifact, int8=int8, fused=fused).logits(states)
+    return Reference.build(artifact, states, emulated)

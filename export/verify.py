@@ -1,5 +1,9 @@
 """Parity proof: torch vs onnxruntime vs the compiled C (and the Cortex-M4F) on the parity states.
 
+onnxruntime is judged against torch; the compiled C, host and target, against
+`reference.c_reference`: numpy doing what the C does (its order of sums, and one rounding per
+multiply-add where the build has `P_FUSED` 1), which stays within the same limits of torch.
+
 Index agreement must be 100 % outside ties, outputs within LOGIT_TOL x scale, forces within
 FORCE_TOL (see `reference`). Held selection (the policy's hysteresis margin) must agree with
 `csched.held_choice` on torch's logits for every state x previous index, outside held ties.
@@ -22,10 +26,10 @@ from .cortexm import run_on_target
 from .cpolicy import CPolicy
 from .int8_study import int8_report
 from .nonfinite import NonFiniteCheck, host_check, violations
-from .reference import Reference
+from .reference import Reference, c_reference
 from .reports import BackendRow, HeldSummary, TargetCheck, VerifySummary
 from .states import N_STATES, VERIFY_SEED, verification_states
-from .weights import NumpyScheduler, source_sha256
+from .weights import source_sha256
 
 TARGET_STATES = 1000
 """Benchmark-distribution states run on the Cortex-M4F (plus the edge cases)."""
@@ -84,8 +88,7 @@ def target_check(
     nonfinite = NonFiniteCheck(
         len(run.nonfinite_rows), violations(run.nonfinite_rows, run.nonfinite_held_rows)
     )
-    emulated = NumpyScheduler(artifact, int8=True).logits(states) if int8 else None
-    ref = Reference.build(artifact, states, emulated)
+    ref = c_reference(artifact, states, run.fused, int8)
     index = run.indices if artifact.action_kind == "index" else None
     mism, tie_mism, diff, scaled = ref.compare(run.outputs, index)
     held_mism = held_tie_mism = None
@@ -134,17 +137,18 @@ def verify(
             row.held_mismatches, row.held_tie_mismatches = held.outputs_compare(outs[0], margin)
             rows.append(row)
     controller_diff, nonfinite = None, None
-    if c_policy is not None:
+    if c_policy is not None:  # judged by what the C computes: its order of sums, its rounding
+        c_ref = c_reference(artifact, states, c_policy.fused)
         c_out = c_policy.logits_batch(c_policy.observe_batch(states))
         index, force = c_policy.step_batch(states)
         if held is None:
-            rows.append(_force_row("C (gcc, ctypes)", ref, force, f_max, c_out))
+            rows.append(_force_row("C (gcc, ctypes)", c_ref, force, f_max, c_out))
         else:
-            keep = ~ref.ties
-            py_force = controller_force(states, ref.index(), artifact.gains, artifact.plant)
+            keep = ~c_ref.ties
+            py_force = controller_force(states, c_ref.index(), artifact.gains, artifact.plant)
             fd = float(np.abs(force[keep] - py_force[keep]).max()) if keep.any() else 0.0
-            h_mism, h_tie = held.compare_c(c_policy)
-            row = BackendRow("C (gcc, ctypes)", len(states), *ref.compare(c_out, index), fd)
+            h_mism, h_tie = c_ref.held(margin).compare_c(c_policy)
+            row = BackendRow("C (gcc, ctypes)", len(states), *c_ref.compare(c_out, index), fd)
             row.held_mismatches, row.held_tie_mismatches = h_mism, h_tie
             rows.append(row)
         controller_diff = _controller_diff(c_policy, artifact, states)

@@ -14,6 +14,8 @@ from csched.initial import box_ics
 from csched.observation import observe
 from csched.schedulers import HeldMemory
 
+from .numerics import dense32
+
 INT8_MAX = 127
 CALIBRATION_N = 20_000
 CALIBRATION_SEED = 11
@@ -107,28 +109,31 @@ def _quantised(weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def forward(
-    layers: list[Dense], obs: np.ndarray, activation: str, int8: bool = False
+    layers: list[Dense], obs: np.ndarray, activation: str, int8: bool = False, fused: bool = False
 ) -> np.ndarray:
-    """float32 forward pass as the C computes it: int8 accumulates sum(q x) in float, then * s + b."""
+    """float32 forward pass as the C computes it: int8 accumulates sum(q x) in float, then * s + b;
+    a float layer sums in the C's order, fused (`P_FUSED` 1) or not (`numerics.dense32`)."""
     h = np.asarray(obs, dtype=np.float32)
     for k, layer in enumerate(layers):
         quant = layer.int8 if int8 else None
         if quant is not None:
             h = (h @ quant[0].T.astype(np.float32)) * quant[1] + layer.bias
         else:
-            h = h @ layer.weight.T + layer.bias
+            h = dense32(h, layer.weight, layer.bias, fused)
         if k < len(layers) - 1:
             h = np.maximum(h, np.float32(0)) if activation == "relu" else np.tanh(h)
     return h.astype(np.float32)
 
 
 class NumpyScheduler:
-    """A scheduler running the numpy emulation of the exported net (int8 or float) for `rollout`;
+    """A scheduler running the numpy emulation of the exported net (int8 or float; `fused` as a
+    build with `P_FUSED` 1 computes it) for `rollout`;
     it holds with the artifact's margin (`held_choice`) as the header does; `reset()` forgets."""
 
-    def __init__(self, artifact: PolicyArtifact, int8: bool = True) -> None:
+    def __init__(self, artifact: PolicyArtifact, int8: bool = True, fused: bool = False) -> None:
         self.layers = dense_layers(artifact, int8)
         self.int8 = int8
+        self.fused = fused
         self.activation = artifact.policy.activation
         self.action_kind = artifact.action_kind
         self.plant = artifact.plant
@@ -141,7 +146,8 @@ class NumpyScheduler:
 
     def logits(self, states: np.ndarray) -> np.ndarray:
         """Network outputs (N, n_out) for states (N, 4)."""
-        return forward(self.layers, observe(states, self.plant), self.activation, self.int8)
+        obs = observe(states, self.plant)
+        return forward(self.layers, obs, self.activation, self.int8, self.fused)
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         out = self.logits(states)

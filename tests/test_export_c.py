@@ -125,6 +125,13 @@ def test_golden_header_is_byte_identical(name, kind):
     assert text == (GOLDEN / name).read_text(), "regenerate with CSCHED_UPDATE_GOLDEN=1 if intended"
 
 
+COMPILER_NAMES = {
+    "__cplusplus", "__GNUC__", "__clang__", "__thumb2__", "__ARM_FP", "__ARM_ARCH_7EM__",
+    "__ARM_ARCH_8M_MAIN__", "__ARM_FEATURE_FMA", "__FP_FAST_FMAF", "__FMA__",
+}  # fmt: skip
+"""Macros the compiler predefines that the header tests (never defines)."""
+
+
 def _code(text: str) -> str:
     """The header without its comments."""
     return re.sub(r"/\*.*?\*/", "", text, flags=re.S)
@@ -139,8 +146,9 @@ def test_header_meets_the_firmware_bar(built, kind):
     code = _code(text)
     for banned in ("malloc", "calloc", "realloc", "free(", "printf", "double"):
         assert banned not in code
-    # reserved identifiers: none with a double underscore but the standard __cplusplus
-    assert set(re.findall(r"\b\w*__\w*\b", code)) == {"__cplusplus"}
+    # reserved identifiers: none with a double underscore but the compilers' own, only read
+    # (__cplusplus, the feature tests that pick the kernel and its rounding) and __asm__
+    assert set(re.findall(r"\b\w*__\w*\b", code)) <= COMPILER_NAMES | {"__asm__"}
     assert not re.search(r"\b_[A-Z]\w*", code)
     # fixed-width integer types only
     assert not re.search(r"\b(int|long|short|unsigned|signed|char)\b", code)
@@ -166,9 +174,9 @@ def test_header_meets_the_firmware_bar(built, kind):
     for line in _code(impl).splitlines():
         if re.match(r"^[A-Za-z_].*[=(]", line) and not line.startswith(("extern", "#")):
             assert line.startswith(("static const ", "static inline ", f"{P}_API ")), line
-    # weights stored input-major: W0 is [5][64]
+    # float weights in the kernel's read order (one flat array), int8 ones input-major
     if kind != "int8":
-        assert f"static const float {p}_W0[5][64]" in impl
+        assert f"static const float {p}_W0[320]" in impl
     else:
         assert f"static const int8_t {p}_Q0[5][64]" in impl
     # no recursion

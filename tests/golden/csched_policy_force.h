@@ -94,6 +94,25 @@ extern "C" {
 #define CSCHED_POLICY_SM_FRICTION 0.1f /* b, cart friction [kg/s] */
 #define CSCHED_POLICY_SM_COS_MIN 1e-3f /* below this |cos theta| (pole horizontal) the model term is 0 */
 
+/* The network's multiply-adds. On an ARMv7E-M or ARMv8-M core with a single-precision FPU
+ * (Cortex-M4F, M7, M33) the dense layers are inline assembly (VLDM, VFMA); define
+ * CSCHED_POLICY_NO_ASM to use the C loops there too (same results, more instructions). */
+#if defined(__GNUC__) && defined(__thumb2__) && defined(__ARM_FP) && ((__ARM_FP) & 4) \
+    && (defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_8M_MAIN__)) && !defined(CSCHED_POLICY_NO_ASM)
+#define CSCHED_POLICY_KERNEL_ASM 1
+#else
+#define CSCHED_POLICY_KERNEL_ASM 0
+#endif
+/* 1 when each multiply-add of the network rounds once (fmaf: a target with FMA hardware, such as
+ * the Cortex-M4F or x86 with -mfma), 0 when the product and the sum round separately. Every
+ * output is b[o] + w[o][0] x[0] + w[o][1] x[1] + ... accumulated in that order either way. */
+#if CSCHED_POLICY_KERNEL_ASM || defined(FP_FAST_FMAF) || defined(__FP_FAST_FMAF) || defined(__FMA__) \
+    || defined(__ARM_FEATURE_FMA)
+#define CSCHED_POLICY_FUSED 1
+#else
+#define CSCHED_POLICY_FUSED 0
+#endif
+
 #ifdef CSCHED_POLICY_STATIC
 #define CSCHED_POLICY_API static inline
 #else
@@ -170,58 +189,23 @@ CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t 
 extern "C" {
 #endif
 
-static const float csched_policy_W0[5][8] = {
-    {
-        0.274f, 0.826f, 0.632f, -0.649f, -0.943f, -0.233f,
-        0.377f, -0.38f
-    },
-    {
-        -0.46f, 0.213f, -0.995f, 0.726f, -0.751f, 0.994f,
-        -0.222f, -0.028f
-    },
-    {
-        -0.918f, 0.459f, 0.715f, 0.083f, 0.341f, 0.962f,
-        -0.73f, 0.779f
-    },
-    {
-        -0.967f, 0.087f, -0.933f, -0.401f, 0.294f, 0.371f,
-        0.443f, 0.868f
-    },
-    {
-        0.627f, 0.87f, 0.459f, -0.155f, 0.231f, 0.301f,
-        0.051f, -0.284f
-    }
+static const float csched_policy_W0[40] = {
+    0.274f, 0.826f, 0.632f, -0.649f, -0.46f, 0.213f,
+    -0.995f, 0.726f, -0.918f, 0.459f, 0.715f, 0.083f,
+    -0.967f, 0.087f, -0.933f, -0.401f, 0.627f, 0.87f,
+    0.459f, -0.155f, -0.943f, -0.233f, 0.377f, -0.38f,
+    -0.751f, 0.994f, -0.222f, -0.028f, 0.341f, 0.962f,
+    -0.73f, 0.779f, 0.294f, 0.371f, 0.443f, 0.868f,
+    0.231f, 0.301f, 0.051f, -0.284f
 };
 static const float csched_policy_B0[8] = {
     0.143f, -0.356f, 0.189f, -0.324f, -0.217f, 0.781f,
     -0.546f, 0.246f
 };
 
-static const float csched_policy_W1[8][1] = {
-    {
-        -0.832f
-    },
-    {
-        0.665f
-    },
-    {
-        0.574f
-    },
-    {
-        -0.521f
-    },
-    {
-        0.753f
-    },
-    {
-        -0.883f
-    },
-    {
-        -0.328f
-    },
-    {
-        -0.699f
-    }
+static const float csched_policy_W1[8] = {
+    -0.832f, 0.665f, 0.574f, -0.521f, 0.753f, -0.883f,
+    -0.328f, -0.699f
 };
 static const float csched_policy_B1[1] = {
     -0.099f
@@ -239,21 +223,121 @@ static inline int32_t csched_policy_finite(float v)
     return (bits & 0x7F800000u) != 0x7F800000u;
 }
 
-/* out = b + sum_i in[i] * w[i][:]; w is input-major so the inner loop runs over outputs. */
-static inline void csched_policy_dense(const float *w, const float *b, const float *in, float *out,
-    int32_t n_in, int32_t n_out)
+/* out[o] = b[o] + w[o][0] in[0] + w[o][1] in[1] + ..., summed in that order; w holds blocks of
+ * `block` outputs, each input-major (the order the assembly kernel reads it). The loop over a
+ * block's outputs is innermost, so compilers vectorise it without reordering any sum. */
+#ifdef __cplusplus
+#define CSCHED_POLICY_RESTRICT
+#else
+#define CSCHED_POLICY_RESTRICT restrict
+#endif
+static inline void csched_policy_dense(const float *CSCHED_POLICY_RESTRICT w, const float *CSCHED_POLICY_RESTRICT b,
+    const float *CSCHED_POLICY_RESTRICT in, float *CSCHED_POLICY_RESTRICT out, int32_t n_in, int32_t n_out,
+    int32_t block)
 {
-    int32_t i, o;
-    for (o = 0; o < n_out; ++o) {
-        out[o] = b[o];
+#if defined(__clang__) && !CSCHED_POLICY_FUSED
+#pragma clang fp contract(off)
+#endif
+    const int32_t full = n_out - n_out % block;
+    int32_t i, j, o0;
+    for (o0 = 0; o0 < n_out; ++o0) {
+        out[o0] = b[o0];
     }
     for (i = 0; i < n_in; ++i) {
         const float xi = in[i];
-        const float *row = w + i * n_out;
-        for (o = 0; o < n_out; ++o) {
-            out[o] += row[o] * xi;
+        for (o0 = 0; o0 < n_out; o0 += block) {
+            const int32_t nb = o0 < full ? block : n_out - full;
+            const float *row = w + o0 * n_in + i * nb;
+            float *acc = out + o0;
+            for (j = 0; j < nb; ++j) {
+#if CSCHED_POLICY_FUSED
+                acc[j] = fmaf(row[j], xi, acc[j]);
+#else
+                acc[j] = acc[j] + row[j] * xi;
+#endif
+            }
         }
     }
+}
+
+/* Layer 0: 5 -> 8, 4 sums in registers, 5 inputs per pass. */
+static inline void csched_policy_layer0(const float *in, float *out)
+{
+#if CSCHED_POLICY_KERNEL_ASM
+    const float *w = csched_policy_W0;
+    const float *b = csched_policy_B0;
+    float *o = out;
+    const float *xp;
+    int32_t n, nb;
+    __asm__ volatile(
+        "mov %[nb], #2\n\t"
+        "1:\n\t"
+        "vldmia %[b]!, {s0-s3}\n\t"
+        "mov %[xp], %[x]\n\t"
+        "vldmia %[xp]!, {s4-s8}\n\t"
+        "vldmia %[w]!, {s9-s28}\n\t"
+        "vfma.f32 s0, s9, s4\n\t"
+        "vfma.f32 s1, s10, s4\n\t"
+        "vfma.f32 s2, s11, s4\n\t"
+        "vfma.f32 s3, s12, s4\n\t"
+        "vfma.f32 s0, s13, s5\n\t"
+        "vfma.f32 s1, s14, s5\n\t"
+        "vfma.f32 s2, s15, s5\n\t"
+        "vfma.f32 s3, s16, s5\n\t"
+        "vfma.f32 s0, s17, s6\n\t"
+        "vfma.f32 s1, s18, s6\n\t"
+        "vfma.f32 s2, s19, s6\n\t"
+        "vfma.f32 s3, s20, s6\n\t"
+        "vfma.f32 s0, s21, s7\n\t"
+        "vfma.f32 s1, s22, s7\n\t"
+        "vfma.f32 s2, s23, s7\n\t"
+        "vfma.f32 s3, s24, s7\n\t"
+        "vfma.f32 s0, s25, s8\n\t"
+        "vfma.f32 s1, s26, s8\n\t"
+        "vfma.f32 s2, s27, s8\n\t"
+        "vfma.f32 s3, s28, s8\n\t"
+        "vstmia %[o]!, {s0-s3}\n\t"
+        "subs %[nb], %[nb], #1\n\t"
+        "bne 1b\n\t"
+        : [w] "+r"(w), [b] "+r"(b), [o] "+r"(o), [xp] "=&r"(xp), [n] "=&r"(n), [nb] "=&r"(nb)
+        : [x] "r"(in)
+        : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "s15", "s16", "s17", "s18", "s19", "s20", "s21", "s22", "s23", "s24", "s25", "s26", "s27", "s28", "cc", "memory");
+#else
+    csched_policy_dense(csched_policy_W0, csched_policy_B0, in, out, 5, 8, 4);
+#endif
+}
+
+/* Layer 1: 8 -> 1, 1 sums in registers, 7 inputs per pass. */
+static inline void csched_policy_layer1(const float *in, float *out)
+{
+#if CSCHED_POLICY_KERNEL_ASM
+    const float *w = csched_policy_W1;
+    const float *b = csched_policy_B1;
+    float *o = out;
+    const float *xp;
+    int32_t n, nb;
+    __asm__ volatile(
+        "vldmia %[b]!, {s0}\n\t"
+        "mov %[xp], %[x]\n\t"
+        "vldmia %[xp]!, {s1-s7}\n\t"
+        "vldmia %[w]!, {s8-s14}\n\t"
+        "vfma.f32 s0, s8, s1\n\t"
+        "vfma.f32 s0, s9, s2\n\t"
+        "vfma.f32 s0, s10, s3\n\t"
+        "vfma.f32 s0, s11, s4\n\t"
+        "vfma.f32 s0, s12, s5\n\t"
+        "vfma.f32 s0, s13, s6\n\t"
+        "vfma.f32 s0, s14, s7\n\t"
+        "vldmia %[xp]!, {s1}\n\t"
+        "vldmia %[w]!, {s2}\n\t"
+        "vfma.f32 s0, s2, s1\n\t"
+        "vstmia %[o]!, {s0}\n\t"
+        : [w] "+r"(w), [b] "+r"(b), [o] "+r"(o), [xp] "=&r"(xp), [n] "=&r"(n), [nb] "=&r"(nb)
+        : [x] "r"(in)
+        : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "cc", "memory");
+#else
+    csched_policy_dense(csched_policy_W1, csched_policy_B1, in, out, 8, 1, 1);
+#endif
 }
 
 /* Hidden-layer activation (tanh), in place. */
@@ -331,9 +415,9 @@ CSCHED_POLICY_API void csched_policy_observe(const float state[4], float obs[CSC
 CSCHED_POLICY_API void csched_policy_logits(const float obs[CSCHED_POLICY_N_OBS], float logits[CSCHED_POLICY_N_OUT])
 {
     float h0[8];
-    csched_policy_dense(&csched_policy_W0[0][0], csched_policy_B0, obs, h0, 5, 8);
+    csched_policy_layer0(obs, h0);
     csched_policy_activate(h0, 8);
-    csched_policy_dense(&csched_policy_W1[0][0], csched_policy_B1, h0, logits, 8, 1);
+    csched_policy_layer1(h0, logits);
 }
 
 CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
