@@ -16,7 +16,7 @@ from csched.params import CONTROLLERS
 
 from .cgen import c_array, c_int, check_prefix
 from .kernel_table import choose_variant
-from .kernels import Variant, asm_dense, blocked_weights, clobbers
+from .kernels import Kernel, Variant, blocked_weights
 from .render import render
 from .weights import Dense, dense_layers, source_sha256
 
@@ -39,9 +39,7 @@ class LayerText:
     arrays: str
     src: str
     dst: str
-    variant: Variant
-    asm: list[str]
-    clobbers: str
+    kernel: Kernel
 
 
 def _arrays(p: str, k: int, layer: Dense, variant: Variant) -> str:
@@ -57,17 +55,18 @@ def _arrays(p: str, k: int, layer: Dense, variant: Variant) -> str:
     return w + "\n" + c_array("static const float", f"{p}_B{k}", layer.bias)
 
 
-def _layers(p: str, layers: list[Dense]) -> list[LayerText]:
+def _layers(p: str, layers: list[Dense], activation: str) -> list[LayerText]:
     out = []
     for k, layer in enumerate(layers):
         src = "obs" if k == 0 else f"h{k - 1}"
         dst = "logits" if k == len(layers) - 1 else f"h{k}"
         variant = choose_variant(layer.n_in, layer.n_out)
         arrays = _arrays(p, k, layer, variant)
+        relu = activation == "relu" and layer.int8 is None
         out.append(
             LayerText(
-                k, layer.n_in, layer.n_out, layer.int8 is not None, arrays, src, dst, variant,
-                asm_dense(layer.n_in, layer.n_out, variant), clobbers(variant),
+                k, layer.n_in, layer.n_out, layer.int8 is not None, arrays, src, dst,
+                Kernel.of(layer.n_in, layer.n_out, variant, relu and k < len(layers) - 1),
             )
         )  # fmt: skip
     return out
@@ -88,7 +87,7 @@ def generate_c_header(
     """The header text for `artifact`: pure, and byte-identical for the same policy and options."""
     p = check_prefix(prefix)
     layers = dense_layers(artifact, int8)
-    texts = _layers(p, layers)
+    texts = _layers(p, layers, artifact.policy.activation)
     is_force = artifact.action_kind == "force"
     plant = artifact.plant
     period_us = round(plant.period * 1e6)

@@ -136,8 +136,6 @@ def run_on_target(
     with tempfile.TemporaryDirectory(prefix="csched-m4-", dir=work_dir) as tmp:
         work = Path(tmp)
         shutil.copy(header, work / f"{p}.h")
-        (work / "link.ld").write_text(render("m4_link.ld.j2"))
-        (work / "startup.c").write_text(render("m4_startup.c.j2"))
         main_c = render(
             "m4_main.c.j2",
             p=p,
@@ -152,52 +150,41 @@ def run_on_target(
             ),
         )
         (work / "main.c").write_text(main_c)
-        run_tool(
-            [
-                ARM_CC,
-                *TARGET_FLAGS,
-                opt,
-                "-Wall",
-                "-Wextra",
-                "-Werror",
-                "-T",
-                "link.ld",
-                "--specs=rdimon.specs",
-                "-nostartfiles",
-                "-Wl,--gc-sections",
-                "startup.c",
-                "main.c",
-                "-o",
-                "prog.elf",
-                "-lm",
-            ],
-            work,
-            "cross-compiling the Cortex-M4F test program",
-        )
-        out = run_tool(
-            [
-                QEMU,
-                "-M",
-                MACHINE,
-                "-nographic",
-                "-monitor",
-                "none",
-                "-serial",
-                "none",
-                "-icount",
-                "shift=0",
-                "-semihosting-config",
-                "enable=on,target=native",
-                "-kernel",
-                "prog.elf",
-            ],
-            work,
-            f"{QEMU} -M {MACHINE}",
-            timeout,
-        )
+        out = build_and_boot(work, ["main.c"], opt, "the Cortex-M4F test program", timeout)
         size = target_size(header, p, opt)
         elf_bytes = (work / "prog.elf").stat().st_size
     return _parse(out, len(s32), len(probes), size, elf_bytes, is_force)
+
+
+def build_and_boot(work: Path, sources: list[str], opt: str, what: str, timeout: float) -> str:
+    """Link `sources` (in `work`) with the vector table and linker script for the mps2-an386,
+    boot the ELF in QEMU under `-icount shift=0` and return what it printed."""
+    (work / "link.ld").write_text(render("m4_link.ld.j2"))
+    (work / "startup.c").write_text(render("m4_startup.c.j2"))
+    run_tool(
+        [
+            ARM_CC, *TARGET_FLAGS, opt, "-Wall", "-Wextra", "-Werror", "-T", "link.ld",
+            "--specs=rdimon.specs", "-nostartfiles", "-Wl,--gc-sections", "startup.c", *sources,
+            "-o", "prog.elf", "-lm",
+        ],
+        work,
+        f"cross-compiling {what}",
+    )  # fmt: skip
+    return run_tool(
+        [
+            QEMU, "-M", MACHINE, "-nographic", "-monitor", "none", "-serial", "none",
+            "-icount", "shift=0", "-semihosting-config", "enable=on,target=native",
+            "-kernel", "prog.elf",
+        ],
+        work,
+        f"{QEMU} -M {MACHINE}",
+        timeout,
+    )  # fmt: skip
+
+
+def instructions_per_tick(calibration_ticks: int, loops: int) -> float:
+    """SysTick ticks to instructions, from the calibration loop (2 instructions per pass)."""
+    return 2 * loops / max(calibration_ticks, 1)
 
 
 def _bits(text: str) -> float:
@@ -237,7 +224,7 @@ def _parse(
     )
     held_indices = None if is_force else np.array([r[2:] for r in held], np.int64)
     t_policy, t_cal, loops, t_step, t_held, fused = (int(v) for v in timing[0][1:])
-    per_tick = 2 * loops / max(t_cal, 1)
+    per_tick = instructions_per_tick(t_cal, loops)
     return TargetRun(
         indices, outputs, t_policy * per_tick / n, size, elf_bytes, nonfinite, held_indices,
         nonfinite_held, t_step * per_tick / n, t_held * per_tick / n, bool(fused),

@@ -1,6 +1,6 @@
 """The float dense kernel of the header: outputs in blocks whose running sums stay in registers,
 weights stored in the order the kernel reads them (each read once, front to back), one fused
-multiply-add per weight.
+multiply-add per weight, and a hidden layer's ReLU applied to the sums before they are stored.
 
 Every variant computes the same thing bit for bit: for each output o, acc = b[o], then
 acc = fma(w[o][i], x[i], acc) for i = 0, 1, ... in order (or acc + w x, unfused, where the host
@@ -13,7 +13,7 @@ for `unroll` inputs, one VLDM for `block` x `unroll` weights, then that many VFM
 [0.0, 2.0, 1.0, 3.0, 4.0, 5.0]
 >>> Variant(8, 2).fits()
 True
->>> Variant(8, 3).fits()
+>>> Variant(10, 2).fits()   # 10 sums, 2 inputs, 20 weights: s31 is kept for 0.0
 False
 """
 
@@ -23,8 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-FP_REGISTERS = 32
-"""Single-precision registers s0..s31 of the FPv4/FPv5 register file."""
+FP_REGISTERS = 31
+"""Single-precision registers s0..s30 of the FPv4/FPv5 register file a pass may use; s31 holds
+0.0 for a fused ReLU."""
+ZERO = f"s{FP_REGISTERS}"
 
 
 @dataclass(frozen=True, order=True)
@@ -76,8 +78,22 @@ def _pass(nb: int, u: int) -> list[str]:
     return lines
 
 
-def _blocks(nb: int, count: int, n_in: int, unroll: int, label: int) -> list[str]:
-    """`count` blocks of nb outputs: bias into the sums, the passes over the inputs, store."""
+def _relu(nb: int) -> list[str]:
+    """sum = sum > 0 ? sum : 0 for each of the nb sums (NaN and -0 give +0, as the C does)."""
+    lines = []
+    for j in range(nb):
+        lines += [
+            f"vcmpe.f32 s{j}, #0",
+            "vmrs APSR_nzcv, fpscr",
+            "it le",
+            f"vmovle.f32 s{j}, {ZERO}",
+        ]
+    return lines
+
+
+def _blocks(nb: int, count: int, n_in: int, unroll: int, label: int, relu: bool) -> list[str]:
+    """`count` blocks of nb outputs: bias into the sums, the passes over the inputs, (ReLU,)
+    store."""
     u = min(unroll, n_in)
     passes, tail = divmod(n_in, u)
     body = [f"vldmia %[b]!, {_regs(0, nb)}", "mov %[xp], %[x]"]
@@ -88,23 +104,44 @@ def _blocks(nb: int, count: int, n_in: int, unroll: int, label: int) -> list[str
         body += _pass(nb, u)
     if tail:
         body += _pass(nb, tail)
+    if relu:
+        body += _relu(nb)
     body.append(f"vstmia %[o]!, {_regs(0, nb)}")
     if count == 1:
         return body
     return [f"mov %[nb], #{count}", f"{label}:", *body, "subs %[nb], %[nb], #1", f"bne {label}b"]
 
 
-def asm_dense(n_in: int, n_out: int, variant: Variant) -> list[str]:
+def asm_dense(n_in: int, n_out: int, variant: Variant, relu: bool = False) -> list[str]:
     """The instructions of one layer (operands %[w], %[b], %[x], %[o] and scratch %[xp], %[n],
-    %[nb]); full blocks first, then one block of the remaining outputs."""
+    %[nb]); full blocks first, then one block of the remaining outputs; `relu` applies the
+    activation to the sums before they are stored."""
     full, rest = divmod(n_out, variant.block)
-    lines = _blocks(variant.block, full, n_in, variant.unroll, 1) if full else []
+    lines = ["mov %[n], #0", f"vmov {ZERO}, %[n]"] if relu else []
+    if full:
+        lines += _blocks(variant.block, full, n_in, variant.unroll, 1, relu)
     if rest:
-        lines += _blocks(rest, 1, n_in, variant.unroll, 3)
+        lines += _blocks(rest, 1, n_in, variant.unroll, 3, relu)
     return lines
 
 
-def clobbers(variant: Variant) -> str:
+def clobbers(variant: Variant, relu: bool = False) -> str:
     """The asm clobber list: every FP register the variant touches, the flags and memory."""
     used = variant.block + variant.unroll + variant.block * variant.unroll
-    return ", ".join([*(f'"s{r}"' for r in range(used)), '"cc"', '"memory"'])
+    regs = [*(f"s{r}" for r in range(used)), *([ZERO] if relu else [])]
+    return ", ".join([*(f'"{r}"' for r in regs), '"cc"', '"memory"'])
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """One layer's kernel as the templates place it (templates/dense_asm.j2)."""
+
+    variant: Variant
+    asm: list[str]
+    clobbers: str
+    relu: bool
+
+    @classmethod
+    def of(cls, n_in: int, n_out: int, variant: Variant, relu: bool = False) -> Kernel:
+        asm = asm_dense(n_in, n_out, variant, relu)
+        return cls(variant, asm, clobbers(variant, relu), relu)

@@ -34,7 +34,7 @@ from csched.export.nonfinite import (
     nonfinite_states,
     violations,
 )
-from csched.export.reference import LOGIT_TOL, TIE_GAP, output_scale
+from csched.export.reference import HELD_PREVIOUS, LOGIT_TOL, TIE_GAP, output_scale
 from csched.export.states import verification_states
 from csched.export.verify import target_check, verify
 from csched.export.weights import calibration_states, dense_layers, source_sha256
@@ -299,8 +299,9 @@ def test_non_finite_rule_survives_fast_math(built):
 
 
 def test_huge_finite_states_never_give_a_non_finite_force(built):
-    """Far outside the plant's range the arithmetic overflows; the force stays finite and clipped,
-    and a step that cannot produce a force says NO_INDEX."""
+    """Far outside the plant's range the arithmetic overflows; the force stays finite and clipped
+    (0.0 where the law overflows), and step and step_held return the index select and
+    select_held do, for every previous index."""
     _, _, libs, _ = built
     huge = np.array(
         [[0.0, 0.0, 0.0, 3e38], [3e38, -3e38, 0.0, 0.0], [0.0, 3e38, 1e30, -3e38], [1e20] * 4]
@@ -312,7 +313,19 @@ def test_huge_finite_states_never_give_a_non_finite_force(built):
             assert i == -1 or u == libs[kind].force(int(i), s)
             if i == -1 and kind != "force":
                 assert u == 0.0
-    assert (libs["index"].step_batch(huge[:1])[0] == -1).all()  # dtheta^2 overflows in SM/LQR
+    cp = libs["index"]
+    assert (cp.step_batch(huge)[0] == cp.select_batch(huge)).all()
+    for previous in HELD_PREVIOUS:
+        index, force = cp.step_held_batch(huge, previous)
+        assert (index == cp.select_held_batch(huge, previous)).all()
+        assert np.isfinite(force).all()
+    # finite logits, but dtheta^2 overflows in the sliding-mode law: 0 N from SM, and step keeps
+    # select's index whichever controller the network picks
+    sm_overflow = np.array([[0.0, 0.0, 0.5, 1e21], [0.0, 0.0, -0.5, -1e21]])
+    assert (cp.force_batch(np.zeros(2), sm_overflow) == 0.0).all()
+    index, force = cp.step_batch(sm_overflow)
+    assert (index == cp.select_batch(sm_overflow)).all() and (index != -1).all()
+    assert (force == cp.force_batch(index, sm_overflow)).all()
 
 
 # -- the compilers ----------------------------------------------------------------------------

@@ -42,6 +42,10 @@
  * csched_policy_step returns CSCHED_POLICY_NO_INDEX and sets *force = 0.0f, csched_policy_select returns
  * CSCHED_POLICY_NO_INDEX and csched_policy_force returns 0.0f; csched_policy_step_held and csched_policy_select_held
  * do the same, whatever the previous index.
+ * csched_policy_step always returns the index csched_policy_select returns, and csched_policy_step_held the one
+ * csched_policy_select_held returns: NO_INDEX for a non-finite state or non-finite logits. Where the
+ * chosen controller's law alone overflows (a finite state beyond the float range of the law,
+ * e.g. dtheta = 3e38), they return that index with *force = 0.0f.
  * No function returns a NaN or infinite force.
  * The checks test the float's bits, so they hold under -ffast-math too.
  */
@@ -69,7 +73,7 @@ extern "C" {
 #define CSCHED_POLICY_SM 0
 #define CSCHED_POLICY_VF 1
 #define CSCHED_POLICY_LQR 2
-#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, or a non-finite state */
+#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, a non-finite state, or non-finite logits */
 #define CSCHED_POLICY_HYSTERESIS 0.0f /* held-selection margin on the logits (csched_policy_select_held); 0.0f: the plain argmax */
 
 /* Timing and limits of the source plant (docs/model.md §2). */
@@ -145,7 +149,7 @@ CSCHED_POLICY_API void csched_policy_logits(const float obs[CSCHED_POLICY_N_OBS]
  * The controller the policy picks: observe, logits, argmax (the lowest index wins a tie).
  * @param[in] state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @return CSCHED_POLICY_SM (0), CSCHED_POLICY_VF (1) or CSCHED_POLICY_LQR (2);
- *         CSCHED_POLICY_NO_INDEX for a non-finite state
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_select(const float state[4]);
 
@@ -158,7 +162,7 @@ CSCHED_POLICY_API int32_t csched_policy_select(const float state[4]);
  * @param[in] previous  the index this function returned at the previous period of the same
  *                      episode; CSCHED_POLICY_NO_INDEX (or any value outside 0..2) gives the argmax
  * @return CSCHED_POLICY_SM (0), CSCHED_POLICY_VF (1) or CSCHED_POLICY_LQR (2);
- *         CSCHED_POLICY_NO_INDEX for a non-finite state
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_t previous);
 
@@ -174,7 +178,9 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
  * One control period: select a controller and compute its clipped force.
  * @param[in]  state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[out] force  the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
- * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
+ *                    (and where the controller's law gives no finite value)
+ * @return what csched_policy_select returns: the chosen index (0 = SM, 1 = VF, 2 = LQR);
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force);
 
@@ -184,7 +190,9 @@ CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force)
  * @param[in]  state     x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[in]  previous  the index returned last period, or CSCHED_POLICY_NO_INDEX
  * @param[out] force     the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
- * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
+ *                       (and where the controller's law gives no finite value)
+ * @return what csched_policy_select_held returns for the same state and previous index;
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force);
 
@@ -276,7 +284,7 @@ static inline void csched_policy_dense(const float *CSCHED_POLICY_RESTRICT w, co
     }
 }
 
-/* Layer 0: 5 -> 8, 4 sums in registers, 5 inputs per pass. */
+/* Layer 0: 5 -> 8, 4 sums in registers, 5 inputs per pass (the assembly applies the ReLU too). */
 static inline void csched_policy_layer0(const float *in, float *out)
 {
 #if CSCHED_POLICY_KERNEL_ASM
@@ -286,6 +294,8 @@ static inline void csched_policy_layer0(const float *in, float *out)
     const float *xp;
     int32_t n, nb;
     __asm__ volatile(
+        "mov %[n], #0\n\t"
+        "vmov s31, %[n]\n\t"
         "mov %[nb], #2\n\t"
         "1:\n\t"
         "vldmia %[b]!, {s0-s3}\n\t"
@@ -312,12 +322,28 @@ static inline void csched_policy_layer0(const float *in, float *out)
         "vfma.f32 s1, s26, s8\n\t"
         "vfma.f32 s2, s27, s8\n\t"
         "vfma.f32 s3, s28, s8\n\t"
+        "vcmpe.f32 s0, #0\n\t"
+        "vmrs APSR_nzcv, fpscr\n\t"
+        "it le\n\t"
+        "vmovle.f32 s0, s31\n\t"
+        "vcmpe.f32 s1, #0\n\t"
+        "vmrs APSR_nzcv, fpscr\n\t"
+        "it le\n\t"
+        "vmovle.f32 s1, s31\n\t"
+        "vcmpe.f32 s2, #0\n\t"
+        "vmrs APSR_nzcv, fpscr\n\t"
+        "it le\n\t"
+        "vmovle.f32 s2, s31\n\t"
+        "vcmpe.f32 s3, #0\n\t"
+        "vmrs APSR_nzcv, fpscr\n\t"
+        "it le\n\t"
+        "vmovle.f32 s3, s31\n\t"
         "vstmia %[o]!, {s0-s3}\n\t"
         "subs %[nb], %[nb], #1\n\t"
         "bne 1b\n\t"
         : [w] "+r"(w), [b] "+r"(b), [o] "+r"(o), [xp] "=&r"(xp), [n] "=&r"(n), [nb] "=&r"(nb)
         : [x] "r"(in)
-        : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "s15", "s16", "s17", "s18", "s19", "s20", "s21", "s22", "s23", "s24", "s25", "s26", "s27", "s28", "cc", "memory");
+        : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "s15", "s16", "s17", "s18", "s19", "s20", "s21", "s22", "s23", "s24", "s25", "s26", "s27", "s28", "s31", "cc", "memory");
 #else
     csched_policy_dense(csched_policy_W0, csched_policy_B0, in, out, 5, 8, 4);
 #endif
@@ -406,8 +432,9 @@ static inline float csched_policy_sliding_mode(const float s[4])
     return u_hat + CSCHED_POLICY_SM_GAMMA * sat;
 }
 
-/* The clipped force of a valid controller in *u; 0 (and *u = 0) if the law gave no finite value. */
-static inline int32_t csched_policy_law(int32_t index, const float state[4], float *u)
+/* The clipped force of controller `index` in *u; 0.0f for any other index, and where the law
+ * gives no finite value. */
+static inline void csched_policy_law(int32_t index, const float state[4], float *u)
 {
     float f;
     switch (index) {
@@ -418,7 +445,7 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
     }
     if (!csched_policy_finite(f)) {
         *u = 0.0f;
-        return 0;
+        return;
     }
     if (f > CSCHED_POLICY_F_MAX) {
         f = CSCHED_POLICY_F_MAX;
@@ -426,7 +453,6 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
         f = -CSCHED_POLICY_F_MAX;
     }
     *u = f;
-    return 1;
 }
 
 CSCHED_POLICY_API int32_t csched_policy_state_is_finite(const float state[4])
@@ -448,7 +474,9 @@ CSCHED_POLICY_API void csched_policy_logits(const float obs[CSCHED_POLICY_N_OBS]
 {
     float h0[8];
     csched_policy_layer0(obs, h0);
-    csched_policy_activate(h0, 8);
+#if !CSCHED_POLICY_KERNEL_ASM
+    csched_policy_activate(h0, 8); /* the assembly kernel applies it itself */
+#endif
     csched_policy_layer1(h0, logits);
 }
 
@@ -456,7 +484,7 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
 {
     float u = 0.0f;
     if (csched_policy_state_is_finite(state)) {
-        (void)csched_policy_law(index, state, &u);
+        csched_policy_law(index, state, &u);
     }
     return u;
 }
@@ -505,13 +533,14 @@ CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_
     return best;
 }
 
-/* The clipped force of controller `index` in *force and the index; NO_INDEX and 0.0f if there
- * is none (NO_INDEX given, or the law gave no finite value). */
+/* The index, and in *force the clipped force of that controller: 0.0f for NO_INDEX, and where
+ * its law gives no finite value (the index is kept, so step and select always agree). */
 static inline int32_t csched_policy_apply(int32_t index, const float state[4], float *force)
 {
-    if (index == CSCHED_POLICY_NO_INDEX || !csched_policy_law(index, state, force)) {
+    if (index == CSCHED_POLICY_NO_INDEX) {
         *force = 0.0f;
-        return CSCHED_POLICY_NO_INDEX;
+    } else {
+        csched_policy_law(index, state, force);
     }
     return index;
 }

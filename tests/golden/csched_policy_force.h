@@ -69,7 +69,7 @@ extern "C" {
 #define CSCHED_POLICY_SM 0
 #define CSCHED_POLICY_VF 1
 #define CSCHED_POLICY_LQR 2
-#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, or a non-finite state */
+#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, a non-finite state, or non-finite logits */
 #define CSCHED_POLICY_HYSTERESIS 0.0f /* held-selection margin on the logits (csched_policy_select_held); 0.0f: the plain argmax */
 
 /* Timing and limits of the source plant (docs/model.md §2). */
@@ -160,6 +160,7 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
  * One control period: the policy's force.
  * @param[in]  state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[out] force  the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
+ *                    (and where the controller's law gives no finite value)
  * @return CSCHED_POLICY_NO_INDEX (a force policy selects no controller)
  */
 CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force);
@@ -170,6 +171,7 @@ CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force)
  * @param[in]  state     x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[in]  previous  the index returned last period, or CSCHED_POLICY_NO_INDEX
  * @param[out] force     the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
+ *                       (and where the controller's law gives no finite value)
  * @return CSCHED_POLICY_NO_INDEX (a force policy selects no controller)
  */
 CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force);
@@ -307,7 +309,7 @@ static inline void csched_policy_layer0(const float *in, float *out)
 #endif
 }
 
-/* Layer 1: 8 -> 1, 1 sums in registers, 7 inputs per pass. */
+/* Layer 1: 8 -> 1, 1 sums in registers, 5 inputs per pass. */
 static inline void csched_policy_layer1(const float *in, float *out)
 {
 #if CSCHED_POLICY_KERNEL_ASM
@@ -319,22 +321,22 @@ static inline void csched_policy_layer1(const float *in, float *out)
     __asm__ volatile(
         "vldmia %[b]!, {s0}\n\t"
         "mov %[xp], %[x]\n\t"
-        "vldmia %[xp]!, {s1-s7}\n\t"
-        "vldmia %[w]!, {s8-s14}\n\t"
-        "vfma.f32 s0, s8, s1\n\t"
-        "vfma.f32 s0, s9, s2\n\t"
-        "vfma.f32 s0, s10, s3\n\t"
-        "vfma.f32 s0, s11, s4\n\t"
-        "vfma.f32 s0, s12, s5\n\t"
-        "vfma.f32 s0, s13, s6\n\t"
-        "vfma.f32 s0, s14, s7\n\t"
-        "vldmia %[xp]!, {s1}\n\t"
-        "vldmia %[w]!, {s2}\n\t"
-        "vfma.f32 s0, s2, s1\n\t"
+        "vldmia %[xp]!, {s1-s5}\n\t"
+        "vldmia %[w]!, {s6-s10}\n\t"
+        "vfma.f32 s0, s6, s1\n\t"
+        "vfma.f32 s0, s7, s2\n\t"
+        "vfma.f32 s0, s8, s3\n\t"
+        "vfma.f32 s0, s9, s4\n\t"
+        "vfma.f32 s0, s10, s5\n\t"
+        "vldmia %[xp]!, {s1-s3}\n\t"
+        "vldmia %[w]!, {s4-s6}\n\t"
+        "vfma.f32 s0, s4, s1\n\t"
+        "vfma.f32 s0, s5, s2\n\t"
+        "vfma.f32 s0, s6, s3\n\t"
         "vstmia %[o]!, {s0}\n\t"
         : [w] "+r"(w), [b] "+r"(b), [o] "+r"(o), [xp] "=&r"(xp), [n] "=&r"(n), [nb] "=&r"(nb)
         : [x] "r"(in)
-        : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "cc", "memory");
+        : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "cc", "memory");
 #else
     csched_policy_dense(csched_policy_W1, csched_policy_B1, in, out, 8, 1, 1);
 #endif
@@ -374,8 +376,9 @@ static inline float csched_policy_sliding_mode(const float s[4])
     return u_hat + CSCHED_POLICY_SM_GAMMA * sat;
 }
 
-/* The clipped force of a valid controller in *u; 0 (and *u = 0) if the law gave no finite value. */
-static inline int32_t csched_policy_law(int32_t index, const float state[4], float *u)
+/* The clipped force of controller `index` in *u; 0.0f for any other index, and where the law
+ * gives no finite value. */
+static inline void csched_policy_law(int32_t index, const float state[4], float *u)
 {
     float f;
     switch (index) {
@@ -386,7 +389,7 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
     }
     if (!csched_policy_finite(f)) {
         *u = 0.0f;
-        return 0;
+        return;
     }
     if (f > CSCHED_POLICY_F_MAX) {
         f = CSCHED_POLICY_F_MAX;
@@ -394,7 +397,6 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
         f = -CSCHED_POLICY_F_MAX;
     }
     *u = f;
-    return 1;
 }
 
 CSCHED_POLICY_API int32_t csched_policy_state_is_finite(const float state[4])
@@ -424,7 +426,7 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
 {
     float u = 0.0f;
     if (csched_policy_state_is_finite(state)) {
-        (void)csched_policy_law(index, state, &u);
+        csched_policy_law(index, state, &u);
     }
     return u;
 }

@@ -42,6 +42,10 @@
  * csched_policy_step returns CSCHED_POLICY_NO_INDEX and sets *force = 0.0f, csched_policy_select returns
  * CSCHED_POLICY_NO_INDEX and csched_policy_force returns 0.0f; csched_policy_step_held and csched_policy_select_held
  * do the same, whatever the previous index.
+ * csched_policy_step always returns the index csched_policy_select returns, and csched_policy_step_held the one
+ * csched_policy_select_held returns: NO_INDEX for a non-finite state or non-finite logits. Where the
+ * chosen controller's law alone overflows (a finite state beyond the float range of the law,
+ * e.g. dtheta = 3e38), they return that index with *force = 0.0f.
  * No function returns a NaN or infinite force.
  * The checks test the float's bits, so they hold under -ffast-math too.
  */
@@ -69,7 +73,7 @@ extern "C" {
 #define CSCHED_POLICY_SM 0
 #define CSCHED_POLICY_VF 1
 #define CSCHED_POLICY_LQR 2
-#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, or a non-finite state */
+#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, a non-finite state, or non-finite logits */
 #define CSCHED_POLICY_HYSTERESIS 0.0f /* held-selection margin on the logits (csched_policy_select_held); 0.0f: the plain argmax */
 
 /* Timing and limits of the source plant (docs/model.md §2). */
@@ -145,7 +149,7 @@ CSCHED_POLICY_API void csched_policy_logits(const float obs[CSCHED_POLICY_N_OBS]
  * The controller the policy picks: observe, logits, argmax (the lowest index wins a tie).
  * @param[in] state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @return CSCHED_POLICY_SM (0), CSCHED_POLICY_VF (1) or CSCHED_POLICY_LQR (2);
- *         CSCHED_POLICY_NO_INDEX for a non-finite state
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_select(const float state[4]);
 
@@ -158,7 +162,7 @@ CSCHED_POLICY_API int32_t csched_policy_select(const float state[4]);
  * @param[in] previous  the index this function returned at the previous period of the same
  *                      episode; CSCHED_POLICY_NO_INDEX (or any value outside 0..2) gives the argmax
  * @return CSCHED_POLICY_SM (0), CSCHED_POLICY_VF (1) or CSCHED_POLICY_LQR (2);
- *         CSCHED_POLICY_NO_INDEX for a non-finite state
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_t previous);
 
@@ -174,7 +178,9 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
  * One control period: select a controller and compute its clipped force.
  * @param[in]  state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[out] force  the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
- * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
+ *                    (and where the controller's law gives no finite value)
+ * @return what csched_policy_select returns: the chosen index (0 = SM, 1 = VF, 2 = LQR);
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force);
 
@@ -184,7 +190,9 @@ CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force)
  * @param[in]  state     x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[in]  previous  the index returned last period, or CSCHED_POLICY_NO_INDEX
  * @param[out] force     the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
- * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
+ *                       (and where the controller's law gives no finite value)
+ * @return what csched_policy_select_held returns for the same state and previous index;
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force);
 
@@ -391,8 +399,9 @@ static inline float csched_policy_sliding_mode(const float s[4])
     return u_hat + CSCHED_POLICY_SM_GAMMA * sat;
 }
 
-/* The clipped force of a valid controller in *u; 0 (and *u = 0) if the law gave no finite value. */
-static inline int32_t csched_policy_law(int32_t index, const float state[4], float *u)
+/* The clipped force of controller `index` in *u; 0.0f for any other index, and where the law
+ * gives no finite value. */
+static inline void csched_policy_law(int32_t index, const float state[4], float *u)
 {
     float f;
     switch (index) {
@@ -403,7 +412,7 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
     }
     if (!csched_policy_finite(f)) {
         *u = 0.0f;
-        return 0;
+        return;
     }
     if (f > CSCHED_POLICY_F_MAX) {
         f = CSCHED_POLICY_F_MAX;
@@ -411,7 +420,6 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
         f = -CSCHED_POLICY_F_MAX;
     }
     *u = f;
-    return 1;
 }
 
 CSCHED_POLICY_API int32_t csched_policy_state_is_finite(const float state[4])
@@ -441,7 +449,7 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
 {
     float u = 0.0f;
     if (csched_policy_state_is_finite(state)) {
-        (void)csched_policy_law(index, state, &u);
+        csched_policy_law(index, state, &u);
     }
     return u;
 }
@@ -490,13 +498,14 @@ CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_
     return best;
 }
 
-/* The clipped force of controller `index` in *force and the index; NO_INDEX and 0.0f if there
- * is none (NO_INDEX given, or the law gave no finite value). */
+/* The index, and in *force the clipped force of that controller: 0.0f for NO_INDEX, and where
+ * its law gives no finite value (the index is kept, so step and select always agree). */
 static inline int32_t csched_policy_apply(int32_t index, const float state[4], float *force)
 {
-    if (index == CSCHED_POLICY_NO_INDEX || !csched_policy_law(index, state, force)) {
+    if (index == CSCHED_POLICY_NO_INDEX) {
         *force = 0.0f;
-        return CSCHED_POLICY_NO_INDEX;
+    } else {
+        csched_policy_law(index, state, force);
     }
     return index;
 }
