@@ -156,14 +156,18 @@ def run_on_target(
     return _parse(out, len(s32), len(probes), size, elf_bytes, is_force)
 
 
-def build_and_boot(work: Path, sources: list[str], opt: str, what: str, timeout: float) -> str:
+def build_and_boot(
+    work: Path, sources: list[str], opt: str, what: str, timeout: float, werror: bool = True
+) -> str:
     """Link `sources` (in `work`) with the vector table and linker script for the mps2-an386,
-    boot the ELF in QEMU under `-icount shift=0` and return what it printed."""
+    boot the ELF in QEMU under `-icount shift=0` and return what it printed. `werror=False`
+    for code that is not ours (a peer's headers warn under -Wextra)."""
     (work / "link.ld").write_text(render("m4_link.ld.j2"))
     (work / "startup.c").write_text(render("m4_startup.c.j2"))
     run_tool(
         [
-            ARM_CC, *TARGET_FLAGS, opt, "-Wall", "-Wextra", "-Werror", "-T", "link.ld",
+            ARM_CC, *TARGET_FLAGS, opt, "-Wall", "-Wextra", *(["-Werror"] if werror else []),
+            "-T", "link.ld",
             "--specs=rdimon.specs", "-nostartfiles", "-Wl,--gc-sections", "startup.c", *sources,
             "-o", "prog.elf", "-lm",
         ],
