@@ -7,6 +7,7 @@ are set to the policy's, converted with `emlearn.convert(..., method="loadable")
 
 from __future__ import annotations
 
+import contextlib
 import re
 import tempfile
 import warnings
@@ -103,7 +104,8 @@ def compare(
     with tempfile.TemporaryDirectory(prefix="csched-peer-") as tmp:
         work = Path(tmp)
         write_c_header(artifact, work, p)
-        code = emlearn.convert(mlp, method="loadable").save(name="peer")
+        with contextlib.chdir(work):  # convert compiles a host copy in ./tmp: keep it in work
+            code = emlearn.convert(mlp, method="loadable").save(name="peer")
         (work / "peer.h").write_text('#include "eml_net.h"\n' + code)
         main = _TEMPLATES.get_template("peer_main.c.j2").render(
             n=len(obs32),
