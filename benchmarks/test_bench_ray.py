@@ -18,9 +18,10 @@ import torch
 import csched as c
 from csched import kernel
 from csched.evaluation.ray_executor import connect, ray_module
-from csched.trainer.cem import CEM, CEMConfig
+from csched.trainer.cem import CEM
 from csched.trainer.population import PopulationEvaluator, get_flat
 from csched.trainer.ray_pool import RayPool
+from csched.trainer.sections import ESSettings
 
 POP, ICS, STEPS = 100, 10, 500
 ROUNDS = 3
@@ -41,7 +42,7 @@ def ray_session():
 def _generation() -> tuple[np.ndarray, np.ndarray, dict]:
     torch.manual_seed(0)
     policy = c.SchedulerPolicy()
-    solutions = CEM(get_flat(policy), CEMConfig(popsize=POP, std0=0.3), seed=0).ask()
+    solutions = CEM(get_flat(policy), ESSettings(popsize=POP, std0=0.3), seed=0).ask()
     ics = c.radius_ics(ICS, 0.1, np.random.default_rng(0))  # small ICs: episodes run 500 steps
     return solutions, ics, policy.architecture
 

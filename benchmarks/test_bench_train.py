@@ -12,8 +12,9 @@ import torch
 
 import csched as c
 from csched import kernel
-from csched.trainer.cem import CEM, CEMConfig
+from csched.trainer.cem import CEM
 from csched.trainer.population import PopulationEvaluator, get_flat, set_flat
+from csched.trainer.sections import ESSettings
 
 POP, ICS, STEPS = 100, 10, 500
 LOOP_EPISODES = 4
@@ -28,7 +29,7 @@ machine wall time measures the neighbours, while the side-by-side ratio stays me
 def _generation_inputs() -> tuple[np.ndarray, np.ndarray, dict]:
     torch.manual_seed(0)
     policy = c.SchedulerPolicy()
-    solutions = CEM(get_flat(policy), CEMConfig(popsize=POP, std0=0.3), seed=0).ask()
+    solutions = CEM(get_flat(policy), ESSettings(popsize=POP, std0=0.3), seed=0).ask()
     ics = c.radius_ics(ICS, 0.1, np.random.default_rng(0))  # small ICs: episodes run all 500 steps
     return solutions, ics, policy.architecture
 

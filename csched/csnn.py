@@ -21,6 +21,7 @@ from torch import nn
 from .controllers import DEFAULT_GAINS
 from .errors import ConfigError
 from .initial import RADIUS_SCALE
+from .limits import net_parameter_count
 from .params import CONTROLLERS, ControllerGains, PlantParams, params_to_dict
 from .plant import DEFAULT_PLANT, as_states
 from .policyfile import (
@@ -105,11 +106,6 @@ class CSNNScheduler:
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         return np.argmin(self.costs(states), axis=1)
-
-
-def net_parameter_count(hidden: int) -> int:
-    """Weights and biases of one CostToGoNet of this width (the scale buffer not counted)."""
-    return (4 * hidden + hidden) + (hidden * hidden + hidden) + (hidden + 1) + (4 + 1)
 
 
 def net_shapes(hidden: int) -> dict[str, tuple[int, ...]]:

@@ -168,6 +168,19 @@ GAIN_RANGES: dict[str, Range] = {
 """Allowed ControllerGains values (each of the 4 gains of lqr and vf lies in its range)."""
 
 
+ORACLE_REPLAN = 10
+"""The oracle's control steps between decisions (evaluation/oracle.py): csched-eval's default and
+DAgger's labeller's."""
+ORACLE_HOLDS = 3
+"""The oracle's longest hold candidate, in replan units."""
+ORACLE_RANGES: dict[str, Range] = {
+    "replan": Range(1, 500, integer=True),
+    "holds": Range(0, 50, integer=True),
+}
+"""Allowed oracle settings (a replan beyond the 500-step episode plans once; 50 holds already
+search 150 candidates per base policy)."""
+
+
 @dataclass(frozen=True)
 class PreferenceParams:
     """Mode-preference scores of docs/model.md §5 (paper eq. 14)."""

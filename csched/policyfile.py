@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import itertools
 import json
 import pickle
 import pickletools
@@ -37,6 +36,13 @@ import torch
 from .errors import ConfigError, PolicyFileError
 from .inputs import MiB, read_regular_file
 from .iofiles import atomic_write_bytes
+from .limits import (
+    MAX_HIDDEN_LAYERS,
+    MAX_METADATA_INT,
+    MAX_PARAMETERS,
+    MAX_WIDTH,
+    parameter_count,
+)
 from .params import (
     GAIN_RANGES,
     PLANT_RANGES,
@@ -56,10 +62,6 @@ MAX_PICKLE_BYTES = 512 * 1024
 """The pickle (data.pkl) holds the structure and metadata; tensors are separate zip entries."""
 MAX_TUPLE_ITEMS = 100_000
 """A tuple, expanded through shared references, holds at most this many items (see _check_tuples)."""
-MAX_HIDDEN_LAYERS = 8
-MAX_WIDTH = 4096
-MAX_PARAMETERS = 1_000_000
-"""Weights and biases of the whole file (all nets of a CSNN file together)."""
 MAX_LABEL_CHARS = 64
 """`format`, `created`, `csched_version`, `action_kind`, activation names."""
 MAX_METADATA_VALUES = 10_000
@@ -67,7 +69,6 @@ MAX_METADATA_VALUES = 10_000
 MAX_METADATA_DEPTH = 8
 MAX_STRING_CHARS = 4096
 MAX_METADATA_CHARS = 64 * 1024
-MAX_METADATA_INT = 2**63 - 1
 DIGEST_FIELD = "digest"
 DIGEST_SCHEME = "csched-digest-v1"
 """Names the canonical encoding hashed into `digest` (see `content_digest`)."""
@@ -619,11 +620,6 @@ def read_policy_file(path: str | Path, formats: Sequence[FileFormat]) -> PolicyF
     return PolicyFile(
         path, fmt, version, checked, digest, version >= 2, hashlib.sha256(data).hexdigest()
     )
-
-
-def parameter_count(sizes: Sequence[int]) -> int:
-    """Weights and biases of an MLP with these layer sizes."""
-    return sum(a * b + b for a, b in itertools.pairwise(sizes))
 
 
 def mlp_sizes(c: Checker, hidden: object, where: str, n_in: int, n_out: int) -> list[int]:

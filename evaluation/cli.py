@@ -18,6 +18,7 @@ import numpy as np
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
+from csched.params import ORACLE_HOLDS, ORACLE_RANGES, ORACLE_REPLAN
 from csched.shutdown import signal_of
 
 from . import scenarios
@@ -110,17 +111,20 @@ def _parser() -> argparse.ArgumentParser:
         default=scenarios.SCENARIO_SEED,
         help=f"seed of the noise / pulses (default {scenarios.SCENARIO_SEED})",
     )
+    replan, holds = ORACLE_RANGES["replan"], ORACLE_RANGES["holds"]
     ap.add_argument(
         "--oracle-replan",
-        type=cli.int_in(1, c.DEFAULT_PLANT.episode_steps),
-        default=10,
-        help="oracle: control steps between decisions (default 10)",
+        type=cli.int_in(int(replan.low), int(replan.high)),
+        default=ORACLE_REPLAN,
+        help=f"oracle: control steps between decisions (default {ORACLE_REPLAN}, "
+        f"{replan.low:g}..{replan.high:g})",
     )
     ap.add_argument(
         "--oracle-holds",
-        type=cli.int_in(0, 50),
-        default=3,
-        help="oracle: longest hold candidate, in replan units (default 3, at most 50)",
+        type=cli.int_in(int(holds.low), int(holds.high)),
+        default=ORACLE_HOLDS,
+        help=f"oracle: longest hold candidate, in replan units (default {ORACLE_HOLDS}, "
+        f"{holds.low:g}..{holds.high:g})",
     )
     add_executor_options(ap)  # --executor local|ray, --address (ray imported only if asked)
     ap.add_argument("--no-timing", action="store_true", help="skip the per-call timing")

@@ -21,6 +21,7 @@ import csched as c
 from csched import kernel
 from csched.errors import ConfigError
 from csched.metrics import DEFAULT_COST
+from csched.params import ORACLE_HOLDS, ORACLE_RANGES, ORACLE_REPLAN
 
 BASE_POLICIES = ("heuristic", "vf", "lqr")
 """Base policies the oracle may finish a plan with."""
@@ -63,8 +64,8 @@ class OracleScheduler:
 
     def __init__(
         self,
-        replan: int = 10,
-        holds: int = 3,
+        replan: int = ORACLE_REPLAN,
+        holds: int = ORACLE_HOLDS,
         bases: tuple[str, ...] = BASE_POLICIES,
         horizon: int | None = None,
         plant: c.PlantParams = c.DEFAULT_PLANT,
@@ -72,8 +73,11 @@ class OracleScheduler:
         cost: c.CostParams = DEFAULT_COST,
         progress: bool = True,
     ) -> None:
-        if replan < 1 or holds < 0 or (horizon is not None and horizon < 1):
-            raise ConfigError("oracle: replan and horizon must be >= 1, holds >= 0")
+        for name, value in (("replan", replan), ("holds", holds)):
+            if (problem := ORACLE_RANGES[name].problem(value)) is not None:
+                raise ConfigError(f"oracle: {name} {problem}")
+        if horizon is not None and horizon < 1:
+            raise ConfigError("oracle: horizon must be >= 1")
         unknown = set(bases) - set(BASE_POLICIES)
         if not bases or unknown:
             raise ConfigError(f"oracle: base policies must be among {', '.join(BASE_POLICIES)}")

@@ -20,10 +20,11 @@ import csched as c
 from csched.evaluation.cli import main as eval_main
 from csched.evaluation.ray_executor import connect, ray_module
 from csched.trainer.budget import Budget
-from csched.trainer.cem import CEM, CEMConfig
+from csched.trainer.cem import CEM
 from csched.trainer.config import resolve_config
 from csched.trainer.factory import make_trainer
 from csched.trainer.population import PopulationEvaluator, get_flat
+from csched.trainer.sections import ESSettings
 from csched.trainer.sweep.cli import main as sweep_main
 
 pytestmark = pytest.mark.slow
@@ -239,7 +240,7 @@ def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray
 def _generation() -> tuple[np.ndarray, np.ndarray, dict]:
     torch.manual_seed(0)
     policy = c.SchedulerPolicy()
-    solutions = CEM(get_flat(policy), CEMConfig(popsize=20, std0=0.3), seed=0).ask()
+    solutions = CEM(get_flat(policy), ESSettings(popsize=20, std0=0.3), seed=0).ask()
     return solutions, c.radius_ics(6, 0.5, np.random.default_rng(0)), policy.architecture
 
 

@@ -157,10 +157,11 @@ def test_presets_and_defaults(capsys):
     [
         (["cem"], "needs --budget"),
         (["cem", "--budget", "soon"], "bad duration"),
+        (["cem", "--budget", "5"], "has no unit: give 5s, 5m or 5h"),
         (["cem", "--std0", "nan"], "--std0: must be a finite number > 0"),
         (["cem", "--seed", "-1"], "--seed: must be an integer >= 0"),
         (["cem", "--generations", "0"], "--generations: must be an integer >= 1"),
-        (["cem", "--hidden", "16,x"], "--hidden: must be comma-separated layer widths"),
+        (["cem", "--hidden", "16,x"], "--hidden: must be 1 to 8 comma-separated layer widths"),
         (["cem", "--generations", "1", "--resume", "missing.pt"], "no such file"),
         (["ppo", "--timesteps", "8", "--hyperparam", "oops"], "KEY=VALUE"),
         (["ppo", "--timesteps", "8", "--hyperparam", "bogus=1"], "bogus: PPO takes no such"),

@@ -8,13 +8,14 @@ import torch
 
 import csched as c
 from csched.trainer.budget import Budget, parse_duration
-from csched.trainer.cem import CEM, CEMConfig
-from csched.trainer.cmaes import CMAES, CMAESConfig
+from csched.trainer.cem import CEM
+from csched.trainer.cmaes import CMAES
 from csched.trainer.config import TrainConfig, resolve_config
 from csched.trainer.curriculum import GenerationCurriculum, SuccessCurriculum
 from csched.trainer.errors import TrainingConfigError, TrainingError
 from csched.trainer.es import ESTrainer
 from csched.trainer.population import PopulationEvaluator, PopulationScheduler, get_flat, set_flat
+from csched.trainer.sections import CurriculumSettings, ESSettings, SuccessCurriculumSettings
 
 
 def es_config(algorithm: str = "cem", seed: int = 0, **sections: dict) -> TrainConfig:
@@ -58,8 +59,8 @@ def test_flat_round_trip_and_wrong_length():
 @pytest.mark.parametrize(
     "make",
     [
-        lambda x0: CEM(x0, CEMConfig(popsize=20, std0=1.0), seed=0),
-        lambda x0: CMAES(x0, CMAESConfig(popsize=20, sigma0=1.0), seed=0),
+        lambda x0: CEM(x0, ESSettings(popsize=20, std0=1.0), seed=0),
+        lambda x0: CMAES(x0, ESSettings(popsize=20, sigma0=1.0), seed=0),
     ],
 )
 def test_strategies_climb_a_quadratic(make):
@@ -72,7 +73,7 @@ def test_strategies_climb_a_quadratic(make):
 
 
 def test_tell_refuses_wrong_lengths():
-    es = CEM(np.zeros(3), CEMConfig(popsize=4))
+    es = CEM(np.zeros(3), ESSettings(popsize=4))
     x = es.ask()
     with pytest.raises(TrainingError, match="3 fitness values for 4"):
         es.tell(x, np.zeros(3))
@@ -84,12 +85,14 @@ def test_setting_errors_are_config_errors_and_runtime_errors_are_not():
     assert issubclass(TrainingConfigError, c.ConfigError)
     assert not issubclass(TrainingError, c.ConfigError)
     assert issubclass(TrainingError, c.CschedError)
-    with pytest.raises(TrainingConfigError, match="CEM needs"):
-        CEMConfig(popsize=1)
+    with pytest.raises(
+        TrainingConfigError, match=r"ESSettings.popsize must be an integer 2 \.\. 10000, got 1"
+    ):
+        CEM(np.zeros(3), ESSettings(popsize=1))
 
 
 def test_cem_stop_reports_convergence():
-    es = CEM(np.zeros(2), CEMConfig(popsize=4, std0=1e-3, extra_noise=1e-3, std_floor=1e-3))
+    es = CEM(np.zeros(2), ESSettings(popsize=4, std0=1e-3, extra_noise=1e-3, std_floor=1e-3))
     x = es.ask()
     es.tell(x, np.zeros(4))
     es.std[:] = 1e-3
@@ -103,10 +106,10 @@ def test_budget_and_curricula():
     with pytest.raises(TrainingConfigError):
         Budget()
     assert Budget(generations=3).reasons(0.0, 3) == {"generations": "3 >= 3"}
-    g = GenerationCurriculum(every=100)
+    g = GenerationCurriculum(CurriculumSettings(start=0.02, every=100))
     assert g.difficulty(0) == 0.02 and g.difficulty(250) == pytest.approx(0.12)
     assert g.difficulty(10**6) == 1.0
-    s = SuccessCurriculum(window=4)
+    s = SuccessCurriculum(SuccessCurriculumSettings(window=4))
     assert s.update([True] * 4) == pytest.approx(0.2)
     assert s.update([False] * 4) == pytest.approx(0.15)
 

@@ -24,8 +24,10 @@ from csched.shutdown import signal_of
 
 from .budget import Budget
 from .callbacks import Callback, CallbackLike, Record
-from .config import FAMILY, TrainConfig, config_from_artifact, resolve_config
+from .config import resolve_config
 from .errors import TrainingConfigError
+from .recorded_config import config_from_artifact
+from .sections import FAMILY, TrainConfig
 from .validation import BestKeeper
 
 SIGNAL_STOPS = ("interrupted", "terminated")

@@ -11,11 +11,18 @@ _UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0}
 
 
 def parse_duration(text: str) -> float:
-    """'90s', '10m', '1.5h' or plain seconds -> seconds (> 0)."""
+    """'90s', '10m', '1.5h' -> seconds (> 0). The unit is required: a bare '5' is refused, since
+    it could as well mean minutes."""
     match = re.fullmatch(r"\s*(\d+(?:\.\d*)?)\s*([smh]?)\s*", str(text))
+    if match and not match.group(2):
+        number = match.group(1)
+        raise TrainingConfigError(
+            f"duration {text!r} has no unit: give {number}s, {number}m or {number}h "
+            "(s, m or h: seconds, minutes, hours)"
+        )
     if not match or float(match.group(1)) <= 0:
         raise TrainingConfigError(f"bad duration {text!r}: use e.g. 90s, 10m or 1.5h")
-    return float(match.group(1)) * _UNITS[match.group(2) or "s"]
+    return float(match.group(1)) * _UNITS[match.group(2)]
 
 
 @dataclass(frozen=True)
@@ -34,11 +41,22 @@ class Budget:
             if value is not None and value <= 0:
                 raise TrainingConfigError(f"budget {name} must be > 0, got {value}")
 
-    def reasons(self, elapsed_s: float, generations: int = 0, timesteps: int = 0) -> dict[str, str]:
-        """The limits reached (empty: go on), pycma-style {reason: detail}."""
+    def reasons(
+        self, elapsed_s: float, generations: int = 0, timesteps: int = 0, unit: str = "update"
+    ) -> dict[str, str]:
+        """The limits reached (empty: go on), pycma-style {reason: detail}.
+
+        The caller checks between `unit`s (a generation, an epoch ...), so the wall time can
+        pass the limit by up to one of them; the detail says so when it did."""
         out: dict[str, str] = {}
         if self.seconds is not None and elapsed_s >= self.seconds:
-            out["seconds"] = f"{elapsed_s:.0f} s >= {self.seconds:.0f} s"
+            detail = f"{elapsed_s:.1f} s >= {self.seconds:g} s"
+            if round(elapsed_s, 1) > self.seconds:
+                detail += (
+                    f"; the {unit} under way at {self.seconds:g} s ran to its end (the limit "
+                    f"is checked between {unit}s), then the last candidate was validated"
+                )
+            out["seconds"] = detail
         if self.generations is not None and generations >= self.generations:
             out["generations"] = f"{generations} >= {self.generations}"
         if self.timesteps is not None and timesteps >= self.timesteps:

@@ -1,47 +1,26 @@
 """Cross-entropy method with a diagonal Gaussian and decaying extra noise (docs/model.md §7, paper eqs. 2-4),
-as an explicit ask/tell strategy (maximises fitness)."""
+as an explicit ask/tell strategy (maximises fitness). Its settings are the [es] section's
+(`ESSettings`: the recipe's defaults; the paper's are `--preset paper`)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 
-from .errors import TrainingConfigError, TrainingError
-
-
-@dataclass(frozen=True)
-class CEMConfig:
-    """The paper's settings: population 100, elite 25 %, std0 2.5, noise 0.5 x0.99 down to 1e-3."""
-
-    popsize: int = 100
-    elite_frac: float = 0.25
-    std0: float = 2.5
-    extra_noise: float = 0.5
-    noise_decay: float = 0.99
-    noise_floor: float = 1e-3
-    std_floor: float = 1e-3
-
-    def __post_init__(self) -> None:
-        if self.popsize < 2 or not 0 < self.elite_frac <= 1 or self.std0 <= 0:
-            raise TrainingConfigError("CEM needs popsize >= 2, 0 < elite_frac <= 1 and std0 > 0")
-
-    @property
-    def n_elite(self) -> int:
-        return max(1, round(self.popsize * self.elite_frac))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from .errors import TrainingError
+from .sections import ESSettings
 
 
 class CEM:
     """mean/std of a diagonal Gaussian; `tell` refits them to the elite (uniform weights) and adds
     the extra variance Z_t = max(noise * decay^t, floor) that keeps the search from collapsing."""
 
-    def __init__(self, mean0: np.ndarray, config: CEMConfig = CEMConfig(), seed: int = 0) -> None:
-        self.config = config
+    def __init__(
+        self, mean0: np.ndarray, settings: ESSettings | None = None, seed: int = 0
+    ) -> None:
+        self.settings = settings = settings or ESSettings()
+        self.n_elite = max(1, round(settings.popsize * settings.elite_frac))
         self.mean = np.asarray(mean0, dtype=np.float64).copy()
-        self.std = np.full_like(self.mean, config.std0)
+        self.std = np.full_like(self.mean, settings.std0)
         self.generation = 0
         self.rng = np.random.default_rng(seed)
         self.best_x: np.ndarray = self.mean.copy()
@@ -51,12 +30,12 @@ class CEM:
     @property
     def noise(self) -> float:
         """The extra variance added at the current generation."""
-        c = self.config
+        c = self.settings
         return max(c.extra_noise * c.noise_decay**self.generation, c.noise_floor)
 
     def ask(self) -> np.ndarray:
         """A (popsize, D) batch of candidates drawn from N(mean, diag(std^2))."""
-        eps = self.rng.standard_normal((self.config.popsize, self.mean.size))
+        eps = self.rng.standard_normal((self.settings.popsize, self.mean.size))
         self._asked = self.mean + self.std * eps
         return self._asked
 
@@ -74,19 +53,19 @@ class CEM:
             )
         if not np.all(np.isfinite(fitness)):
             raise TrainingError("tell got NaN or inf fitness values")
-        elite = np.argsort(-fitness, kind="stable")[: self.config.n_elite]
+        elite = np.argsort(-fitness, kind="stable")[: self.n_elite]
         if fitness[elite[0]] > self.best_f:
             self.best_f = float(fitness[elite[0]])
             self.best_x = solutions[elite[0]].copy()
         chosen = solutions[elite]
         self.mean = chosen.mean(axis=0)
         var = chosen.var(axis=0) + self.noise
-        self.std = np.maximum(np.sqrt(var), self.config.std_floor)
+        self.std = np.maximum(np.sqrt(var), self.settings.std_floor)
         self.generation += 1
 
     def stop(self) -> dict[str, str]:
         """Reasons to stop (empty: go on): the distribution has collapsed onto its floor."""
-        c = self.config
+        c = self.settings
         if self.noise <= c.noise_floor and float(self.std.max()) <= c.std_floor * 1.0001:
             return {"converged": f"std at its floor {c.std_floor}"}
         return {}

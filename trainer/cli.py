@@ -19,16 +19,11 @@ from csched import cli
 
 from .budget import Budget
 from .callbacks import ProgressBar
-from .config import (
-    ALGORITHMS,
-    PRESETS,
-    TrainConfig,
-    add_setting_flags,
-    config_layer_from_file,
-    flag_overrides,
-    resolve_config,
-)
+from .config import resolve_config
 from .errors import TrainingConfigError
+from .flags import add_setting_flags, flag_overrides
+from .recorded_config import config_layer_from_file
+from .sections import ALGORITHMS, PRESETS, TrainConfig
 from .training_log import TrainingLog
 
 PROG = "csched-train"
@@ -72,7 +67,7 @@ def resolve(args: argparse.Namespace) -> TrainConfig:
         if layer and args.algorithm and layer.get("algorithm") != args.algorithm:
             layer = None
     algorithm = args.algorithm or (layer or {}).get("algorithm")
-    overrides = flag_overrides(args, algorithm)
+    overrides = flag_overrides(args, algorithm, source)
     if args.algorithm:
         overrides["algorithm"] = args.algorithm
     return resolve_config(layer, overrides, args.preset, source=source)

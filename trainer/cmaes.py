@@ -1,44 +1,28 @@
-"""CMA-ES through pycma's ask/tell (docs/model.md §7: population 100, sigma0 1.5); separable by default,
-since a full covariance over the ~4.7k policy parameters is too slow to update."""
+"""CMA-ES through pycma's ask/tell (docs/model.md §7; the paper's sigma0 1.5 is `--preset paper`);
+separable unless `full_cma`, since a full covariance over the ~4.7k policy parameters is too slow
+to update. Its settings are the [es] section's (`ESSettings`)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 
-from .errors import TrainingConfigError, TrainingError
-
-
-@dataclass(frozen=True)
-class CMAESConfig:
-    """`diagonal=True` is pycma's CMA_diagonal (separable CMA-ES: O(D) per update)."""
-
-    popsize: int = 100
-    sigma0: float = 1.5
-    diagonal: bool = True
-
-    def __post_init__(self) -> None:
-        if self.popsize < 2 or self.sigma0 <= 0:
-            raise TrainingConfigError("CMA-ES needs popsize >= 2 and sigma0 > 0")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from .errors import TrainingError
+from .sections import ESSettings
 
 
 class CMAES:
     """pycma's CMAEvolutionStrategy behind the same ask/tell/stop as `CEM` (maximises fitness)."""
 
     def __init__(
-        self, mean0: np.ndarray, config: CMAESConfig = CMAESConfig(), seed: int = 0
+        self, mean0: np.ndarray, settings: ESSettings | None = None, seed: int = 0
     ) -> None:
         import cma
 
-        self.config = config
+        self.settings = settings = settings or ESSettings()
         opts = {
-            "popsize": config.popsize,
+            "popsize": settings.popsize,
             "seed": int(seed) % (2**31 - 1) + 1,
-            "CMA_diagonal": bool(config.diagonal),
+            "CMA_diagonal": not settings.full_cma,  # pycma's name for separable CMA-ES
             "verbose": -9,
             "verb_log": 0,
             "verb_disp": 0,
@@ -48,7 +32,9 @@ class CMAES:
             "tolflatfitness": np.inf,
             "tolstagnation": np.inf,
         }
-        self.es = cma.CMAEvolutionStrategy(np.asarray(mean0, dtype=np.float64), config.sigma0, opts)
+        self.es = cma.CMAEvolutionStrategy(
+            np.asarray(mean0, dtype=np.float64), settings.sigma0, opts
+        )
         self.best_x = np.asarray(mean0, dtype=np.float64).copy()
         self.best_f = -np.inf
 

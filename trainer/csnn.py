@@ -19,7 +19,7 @@ from csched.csnn import COST_DIAG, CostToGoNet, CSNNScheduler, load_csnn, save_c
 from .base import Trainer
 from .budget import Budget
 from .callbacks import CallbackLike, as_callback
-from .config import TrainConfig
+from .sections import TrainConfig
 from .validation import validation_ics
 
 
@@ -105,7 +105,11 @@ class CSNNTrainer(Trainer):
                 self.data = self._dataset()
             opts = [torch.optim.Adam(n.parameters(), lr=1e-3) for n in self.nets]
             epoch0 = self.epoch
-            while not (reasons := budget.reasons(time.perf_counter() - t0, self.epoch - epoch0)):
+            while not (
+                reasons := budget.reasons(
+                    time.perf_counter() - t0, self.epoch - epoch0, unit="epoch"
+                )
+            ):
                 losses = [self._epoch(n, o, d, gen)
                           for n, o, d in zip(self.nets, opts, self.data, strict=True)]  # fmt: skip
                 self.epoch += 1

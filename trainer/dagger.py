@@ -38,9 +38,10 @@ from csched.evaluation.oracle import FAILS_ABOVE
 from .base import NetworkTrainer
 from .budget import Budget
 from .callbacks import Callback, CallbackLike, as_callback
-from .config import TrainConfig, resolve_config
+from .config import resolve_config
 from .dagger_state import DAggerState, read_state, state_path, write_state
 from .population import set_flat
+from .sections import TrainConfig
 from .validation import validation_ics
 
 
@@ -59,8 +60,14 @@ class DAggerTrainer(NetworkTrainer):
 
     def setup(self, resumed: Mapping[str, Any]) -> None:
         d = self.settings = self.config.dagger
-        self.oracle = OracleScheduler(d.oracle_replan, d.oracle_holds, tuple(d.oracle_bases.split(",")),
-                                      plant=self.plant, gains=self.gains, progress=False)  # fmt: skip
+        self.oracle = OracleScheduler(
+            replan=d.oracle_replan,
+            holds=d.oracle_holds,
+            bases=tuple(d.oracle_bases.split(",")),
+            plant=self.plant,
+            gains=self.gains,
+            progress=False,
+        )
         self.rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(1)[0])
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=d.lr)
         self.batch_gen = torch.Generator().manual_seed(self.seed)
@@ -291,7 +298,11 @@ class DAggerTrainer(NetworkTrainer):
         self.stop_reasons = {}
         with self.running(cb) as t0:
             with self.stoppable(cb, self.validate):
-                while not (stop := budget.reasons(time.perf_counter() - t0, self.iteration - it0)):
+                while not (
+                    stop := budget.reasons(
+                        time.perf_counter() - t0, self.iteration - it0, unit="iteration"
+                    )
+                ):
                     if not self.emit(cb, self._iteration(t0)):
                         stop = {"callback": "a callback returned False"}
                         break

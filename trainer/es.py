@@ -17,30 +17,14 @@ import csched as c
 from .base import NetworkTrainer
 from .budget import Budget
 from .callbacks import CallbackLike, as_callback
-from .cem import CEM, CEMConfig
-from .cmaes import CMAES, CMAESConfig
-from .config import TrainConfig
+from .cem import CEM
+from .cmaes import CMAES
 from .curriculum import GenerationCurriculum
 from .imitation import clone_scheduler
 from .population import PopulationEvaluator, get_flat, set_flat
 from .validation import validate, validation_ics
 
-STRATEGIES = {"cem": CEM, "cmaes": CMAES}
-
-
-def strategy_config(config: TrainConfig) -> CEMConfig | CMAESConfig:
-    """The ask/tell strategy's settings from the [es] section."""
-    es = config.es
-    if config.algorithm.removesuffix("-force") == "cem":
-        return CEMConfig(es.popsize, es.elite_frac, es.std0, es.extra_noise, es.noise_decay,
-                         es.noise_floor, es.std_floor)  # fmt: skip
-    return CMAESConfig(es.popsize, es.sigma0, not es.full_cma)
-
-
-def curriculum(config: TrainConfig) -> GenerationCurriculum:
-    cur = config.curriculum
-    return GenerationCurriculum(cur.start, cur.step, cur.every, cur.max, cur.min_steps,
-                                cur.full_length_at)  # fmt: skip
+STRATEGIES: dict[str, type[CEM] | type[CMAES]] = {"cem": CEM, "cmaes": CMAES}
 
 
 class ESTrainer(NetworkTrainer):
@@ -61,14 +45,13 @@ class ESTrainer(NetworkTrainer):
 
     def setup(self, resumed: Mapping[str, Any]) -> None:
         config, es, plant = self.config, self.config.es, self.plant
-        self.strategy_config = strategy_config(config)
-        self.curriculum = curriculum(config)
+        self.curriculum = GenerationCurriculum(config.curriculum)
         if self.fresh and es.init == "heuristic":
             clone_scheduler(c.PreferenceScheduler(plant), self.policy, seed=self.seed, plant=plant)
         ss = np.random.SeedSequence(self.seed)
         es_seed, ic_seed = (int(s.generate_state(1)[0]) for s in ss.spawn(2))
         cls = STRATEGIES[config.algorithm.removesuffix("-force")]
-        self.strategy: CEM | CMAES = cls(get_flat(self.policy), self.strategy_config, es_seed)
+        self.strategy: CEM | CMAES = cls(get_flat(self.policy), es, es_seed)
         self.rng = np.random.default_rng(ic_seed)
         self.evaluator = PopulationEvaluator(self.policy.architecture, self.action_kind, None,
                                              plant, self.gains, es.workers, es.fail_penalty,
@@ -157,7 +140,9 @@ class ESTrainer(NetworkTrainer):
 
             def reasons() -> dict[str, str]:
                 spent = time.perf_counter() - t_start
-                out = budget.reasons(spent, self.generation - gen0, self.timesteps - steps0)
+                out = budget.reasons(
+                    spent, self.generation - gen0, self.timesteps - steps0, "generation"
+                )
                 return {**out, **self.strategy.stop()}
 
             try:

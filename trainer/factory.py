@@ -6,7 +6,7 @@ import importlib
 from pathlib import Path
 
 from .base import Trainer
-from .config import TrainConfig
+from .sections import TrainConfig
 
 _CLASSES = {
     "es": ("es", "ESTrainer"),

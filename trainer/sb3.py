@@ -22,14 +22,14 @@ import csched as c
 from .base import Trainer, policy_for
 from .budget import Budget
 from .callbacks import Callback, CallbackLike, as_callback
-from .config import TrainConfig
 from .curriculum import SuccessCurriculum
 from .errors import TrainingConfigError, TrainingError
+from .sections import TrainConfig
 from .validation import validate, validation_ics
 from .vecenv import BatchedCartPoleVecEnv
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "a2c": A2C, "dqn": DQN}
-"""The SB3 classes; their settings per algorithm are `config.SB3_DEFAULTS` (docs/model.md §7)."""
+"""The SB3 classes; their settings per algorithm are `sections.SB3_DEFAULTS` (docs/model.md §7)."""
 
 
 def actor_layers(model: BaseAlgorithm) -> list[nn.Linear]:
@@ -122,7 +122,7 @@ class _Bridge(BaseCallback):
             if self.emit() is False:
                 self.stop = {"callback": "a callback returned False"}
                 return False
-        reasons = self.budget.reasons(elapsed, 0, int(self.num_timesteps))
+        reasons = self.budget.reasons(elapsed, 0, int(self.num_timesteps), "step")
         if reasons:
             self.stop = reasons
             return False
@@ -175,9 +175,7 @@ class SB3Trainer(Trainer):
         super().__init__(config, resumed)
         sb3 = config.sb3
         check_hyperparams(config.algorithm, sb3.hyperparams)
-        sc = config.success_curriculum
-        self.curriculum = SuccessCurriculum(sc.start, sc.up, sc.down, sc.window, sc.promote,
-                                            sc.demote, sc.low, sc.high)  # fmt: skip
+        self.curriculum = SuccessCurriculum(config.success_curriculum)
         resumed = resumed or {}
         if "difficulty" in resumed:  # a resumed run goes on at its difficulty
             self.curriculum.difficulty = float(resumed["difficulty"])

@@ -22,7 +22,7 @@ import json
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,18 +30,11 @@ from csched.errors import ConfigError
 from csched.inputs import dataclass_from_table, read_toml
 
 from ..budget import parse_duration
-from ..config import (
-    ALGORITHMS,
-    FAMILY,
-    PRESETS,
-    SECTIONS,
-    TOP,
-    TrainConfig,
-    config_layer_from_file,
-    flatten,
-    resolve_config,
-)
+from ..config import resolve_config
 from ..errors import TrainingConfigError
+from ..recorded_config import config_layer_from_file
+from ..sections import ALGORITHMS, FAMILY, PRESETS, SECTIONS, TOP, TrainConfig
+from ..settings import flatten, section_specs
 
 MAX_TRIALS = 10_000
 """A grid larger than this is a typo (one more axis than meant), not a sweep."""
@@ -212,7 +205,7 @@ def _check_keys(layer: Mapping[str, Any], where: str) -> None:
     """Every key of a layer names a setting (the values are checked when the layers resolve)."""
     for key, value in layer.items():
         if key in SECTIONS and isinstance(value, Mapping):
-            allowed = [f.name for f in fields(SECTIONS[key])]
+            allowed = list(section_specs(SECTIONS[key]))
             unknown = sorted(set(value) - set(allowed))
             if unknown:
                 raise ConfigError(f"{where}: unknown setting {key}.{unknown[0]}; [{key}] takes "
