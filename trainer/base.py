@@ -108,8 +108,10 @@ class Trainer(abc.ABC):
             return
         figures = validate()
         if figures:
-            self.emit(callback, {self.x_key: self.progress_start(), "elapsed_s": self.elapsed_s,
-                                 **figures})  # fmt: skip
+            self.emit(
+                callback,
+                {self.x_key: self.progress_start(), "elapsed_s": self.elapsed_s, **figures},
+            )
 
     def progress_start(self) -> int:
         """The update count `learn` starts from (a resumed run's count)."""
@@ -242,8 +244,9 @@ class Trainer(abc.ABC):
                 overrides={"algorithm": algorithm, "seed": seed, "hidden": tuple(hidden)}
             )
         elif saved is not None:
-            changes = {k: v for k, v in config.changes_from(saved).items()
-                       if not k.startswith("budget.")}  # fmt: skip
+            changes = {
+                k: v for k, v in config.changes_from(saved).items() if not k.startswith("budget.")
+            }
         resumed = {**trainer, "changes": changes}
         return config, resumed
 

@@ -36,18 +36,35 @@ def _parser() -> argparse.ArgumentParser:
         epilog="The defaults are a recipe that beats VF alone and the heuristic in 5 minutes: "
         f"{PROG} cem --budget 5m --out policy.pt",
     )
-    p.add_argument("algorithm", nargs="?", choices=ALGORITHMS, metavar="ALGO",
-                   help=", ".join(ALGORITHMS) + " (or algorithm = in --config)")  # fmt: skip
+    p.add_argument(
+        "algorithm",
+        nargs="?",
+        choices=ALGORITHMS,
+        metavar="ALGO",
+        help=", ".join(ALGORITHMS) + " (or algorithm = in --config)",
+    )
     p.add_argument("--out", help="output file (policy.pt)")
-    p.add_argument("--config", type=Path, metavar="FILE",
-                   help="settings from a TOML file (or the config recorded in a policy .pt); "
-                   "flags override it")  # fmt: skip
-    p.add_argument("--preset", choices=tuple(PRESETS), default="recipe",
-                   help="recipe (default): minutes on two cores; paper: the authors' settings")  # fmt: skip
-    p.add_argument("--print-config", action="store_true",
-                   help="print the resolved config as TOML and exit")  # fmt: skip
-    p.add_argument("--resume", type=Path,
-                   help="continue from this saved policy (its config unless --config is given)")  # fmt: skip
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="settings from a TOML file (or the config recorded in a policy .pt); "
+        "flags override it",
+    )
+    p.add_argument(
+        "--preset",
+        choices=tuple(PRESETS),
+        default="recipe",
+        help="recipe (default): minutes on two cores; paper: the authors' settings",
+    )
+    p.add_argument(
+        "--print-config", action="store_true", help="print the resolved config as TOML and exit"
+    )
+    p.add_argument(
+        "--resume",
+        type=Path,
+        help="continue from this saved policy (its config unless --config is given)",
+    )
     p.add_argument("--log-dir", help="where the CSV/PNG logs go (default: beside --out)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-eval", action="store_true", help="skip the final benchmark evaluation")
@@ -104,8 +121,12 @@ def _main(argv: Sequence[str] | None) -> int:
         earlier = (Path(args.log_dir) if args.log_dir else args.resume.parent) / (
             f"{args.resume.stem}.train.csv"
         )
-    log = TrainingLog(log_dir / f"{out.stem}.train.csv", log_dir / f"{out.stem}.curve.png",
-                      commit_on_end=False, earlier=earlier)  # fmt: skip
+    log = TrainingLog(
+        log_dir / f"{out.stem}.train.csv",
+        log_dir / f"{out.stem}.curve.png",
+        commit_on_end=False,
+        earlier=earlier,
+    )
     try:
         trainer.learn(budget, [log, ProgressBar(budget, disable=args.no_progress)])
         saved = trainer.save(out)

@@ -34,9 +34,13 @@ def discounted_costs(traj: c.Trajectory, delta: float) -> np.ndarray:
 
 
 def make_dataset(
-    index: int, trajectories: int, rng: np.random.Generator, delta: float = 0.5,
-    samples_per_trajectory: int = 20, steps: int | None = None,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    index: int,
+    trajectories: int,
+    rng: np.random.Generator,
+    delta: float = 0.5,
+    samples_per_trajectory: int = 20,
+    steps: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """States and cost-to-go targets from `trajectories` random episodes of controller `index`."""
     ics = c.radius_ics(trajectories, 1.0, rng)
     traj = c.rollout(ics, c.ConstantScheduler(index), steps=steps)
@@ -53,8 +57,17 @@ class CSNNTrainer(Trainer):
     x_key = "epoch"
     score_key = "loss"
     curve_keys = ("loss", "val_fail_rate")
-    log_fields = ("epoch", "elapsed_s", "loss", "loss_sm", "loss_vf", "loss_lqr", "val_fail_rate",
-                  "val_cost", "difficulty")  # fmt: skip
+    log_fields = (
+        "epoch",
+        "elapsed_s",
+        "loss",
+        "loss_sm",
+        "loss_vf",
+        "loss_lqr",
+        "val_fail_rate",
+        "val_cost",
+        "difficulty",
+    )
 
     def __init__(
         self,
@@ -90,8 +103,12 @@ class CSNNTrainer(Trainer):
         out = []
         for i in range(len(c.CONTROLLERS)):
             x, g = make_dataset(i, self.trajectories, rng, self.delta, steps=self.steps)
-            out.append((torch.as_tensor(x, dtype=torch.float32),
-                        torch.as_tensor(np.log1p(g), dtype=torch.float32)))  # fmt: skip
+            out.append(
+                (
+                    torch.as_tensor(x, dtype=torch.float32),
+                    torch.as_tensor(np.log1p(g), dtype=torch.float32),
+                )
+            )
         return out
 
     def learn(self, budget: Budget, callback: CallbackLike = None) -> CSNNTrainer:
@@ -110,14 +127,18 @@ class CSNNTrainer(Trainer):
                     time.perf_counter() - t0, self.epoch - epoch0, unit="epoch"
                 )
             ):
-                losses = [self._epoch(n, o, d, gen)
-                          for n, o, d in zip(self.nets, opts, self.data, strict=True)]  # fmt: skip
+                losses = [
+                    self._epoch(n, o, d, gen)
+                    for n, o, d in zip(self.nets, opts, self.data, strict=True)
+                ]
                 self.epoch += 1
                 rec: dict[str, Any] = {
-                    "epoch": self.epoch, "elapsed_s": self.elapsed_s + time.perf_counter() - t0,
-                    "loss": float(np.mean(losses)), "difficulty": 1.0,
+                    "epoch": self.epoch,
+                    "elapsed_s": self.elapsed_s + time.perf_counter() - t0,
+                    "loss": float(np.mean(losses)),
+                    "difficulty": 1.0,
                     **{f"loss_{n.lower()}": v for n, v in zip(c.CONTROLLERS, losses, strict=True)},
-                }  # fmt: skip
+                }
                 if every and self.epoch % every == 0:
                     rec.update(self._validate())
                 if not self.emit(cb, rec):
@@ -130,8 +151,12 @@ class CSNNTrainer(Trainer):
         return self
 
     @staticmethod
-    def _epoch(net: CostToGoNet, opt: torch.optim.Optimizer,
-               data: tuple[torch.Tensor, torch.Tensor], gen: torch.Generator) -> float:  # fmt: skip
+    def _epoch(
+        net: CostToGoNet,
+        opt: torch.optim.Optimizer,
+        data: tuple[torch.Tensor, torch.Tensor],
+        gen: torch.Generator,
+    ) -> float:
         x, y = data
         perm = torch.randperm(len(x), generator=gen)
         total = 0.0
@@ -162,13 +187,23 @@ class CSNNTrainer(Trainer):
         """Indices for observations (N, 5) (the state is recovered from the observation map)."""
         o = np.asarray(obs, dtype=np.float64)
         p = c.DEFAULT_PLANT
-        states = np.stack((o[:, 0] * p.x_max, o[:, 1] * p.v_max, np.arctan2(o[:, 3], o[:, 2]),
-                           o[:, 4] * p.dtheta_max), axis=1)  # fmt: skip
+        states = np.stack(
+            (
+                o[:, 0] * p.x_max,
+                o[:, 1] * p.v_max,
+                np.arctan2(o[:, 3], o[:, 2]),
+                o[:, 4] * p.dtheta_max,
+            ),
+            axis=1,
+        )
         return np.asarray(self.scheduler()(states))
 
     def trainer_info(self) -> dict[str, Any]:
-        return {**self.common_info(), "generations": self.epoch,
-                "elapsed_s": round(self.elapsed_s, 2)}  # fmt: skip
+        return {
+            **self.common_info(),
+            "generations": self.epoch,
+            "elapsed_s": round(self.elapsed_s, 2),
+        }
 
     def save(self, path: str | Path) -> Path:
         """Write the csched-csnn file atomically (`csched.csnn.save_csnn`); returns its path."""

@@ -53,10 +53,23 @@ class DAggerTrainer(NetworkTrainer):
     score_key = "agreement"
     curve_keys = ("agreement", "fit_agreement", "val_fail_rate")
     log_fields = (
-        "iteration", "elapsed_s", "driver", "samples", "new_samples", "critical", "label_s",
-        "agreement", "loss", "fit_agreement", "val_fail_rate", "val_cost", "val_switches",
-        "val_ref_switches", "val_best_fail_rate", "val_best_cost",
-    )  # fmt: skip
+        "iteration",
+        "elapsed_s",
+        "driver",
+        "samples",
+        "new_samples",
+        "critical",
+        "label_s",
+        "agreement",
+        "loss",
+        "fit_agreement",
+        "val_fail_rate",
+        "val_cost",
+        "val_switches",
+        "val_ref_switches",
+        "val_best_fail_rate",
+        "val_best_cost",
+    )
 
     def setup(self, resumed: Mapping[str, Any]) -> None:
         d = self.settings = self.config.dagger
@@ -122,8 +135,9 @@ class DAggerTrainer(NetworkTrainer):
         scores = self.oracle.scores(states, remaining)
         first = self.oracle.first_actions(states)
         labels = first[np.arange(len(states)), np.argmin(scores, axis=1)]
-        fails = np.stack([np.where(first == a, scores, np.inf).min(axis=1)
-                          for a in range(len(c.CONTROLLERS))], axis=1) >= FAILS_ABOVE  # fmt: skip
+        actions = range(len(c.CONTROLLERS))
+        best_score = [np.where(first == a, scores, np.inf).min(axis=1) for a in actions]
+        fails = np.stack(best_score, axis=1) >= FAILS_ABOVE
         critical = fails.any(axis=1) & ~fails.all(axis=1)
         return labels, np.asarray(critical, dtype=bool)
 
@@ -198,10 +212,14 @@ class DAggerTrainer(NetworkTrainer):
             return {}
         sched = self.scheduler(held=True)
         s = c.summarize(c.rollout(self.validation_set, sched, plant=self.plant, gains=self.gains))
-        val = {"val_fail_rate": float(s.fail_rate), "val_cost": float(s.mean_cost),
-               "val_switches": float(s.switches_per_episode)}  # fmt: skip
-        ref = c.summarize(c.rollout(c.REFERENCE_IC[None], sched, plant=self.plant,
-                                    gains=self.gains))  # fmt: skip
+        val = {
+            "val_fail_rate": float(s.fail_rate),
+            "val_cost": float(s.mean_cost),
+            "val_switches": float(s.switches_per_episode),
+        }
+        ref = c.summarize(
+            c.rollout(c.REFERENCE_IC[None], sched, plant=self.plant, gains=self.gains)
+        )
         val["val_ref_switches"] = math.inf if ref.fail_rate else float(ref.switches_per_episode)
         self.keeper.offer(self.network_copy(), val, **{"iteration": self.iteration, **meta})
         return val
@@ -264,15 +282,21 @@ class DAggerTrainer(NetworkTrainer):
             labels=torch.cat(self.labels),
             weights=torch.cat(self.weights),
             hard_pool=hard.clone(),
-        )  # fmt: skip
+        )
 
     def restore(self, state: DAggerState) -> None:
         """Continue the run `state` holds: its last network, Adam's moments, generators, data
         set, counters and best-so-far."""
         self.policy.load_state_dict(state.network)
         names = [name for name, _ in self.policy.named_parameters()]
-        moments = {i: {"step": torch.tensor(float(state.adam_step)), "exp_avg": state.adam_exp_avg[n],
-                       "exp_avg_sq": state.adam_exp_avg_sq[n]} for i, n in enumerate(names)}  # fmt: skip
+        moments = {
+            i: {
+                "step": torch.tensor(float(state.adam_step)),
+                "exp_avg": state.adam_exp_avg[n],
+                "exp_avg_sq": state.adam_exp_avg_sq[n],
+            }
+            for i, n in enumerate(names)
+        }
         self.optimizer.load_state_dict(
             {"state": moments, "param_groups": self.optimizer.state_dict()["param_groups"]}
         )
@@ -327,15 +351,27 @@ class DAggerTrainer(NetworkTrainer):
         from .es import ESTrainer
 
         layer = {k: v for k, v in self.config.to_dict().items() if k != "dagger"}
-        es_config = resolve_config({**layer, "algorithm": "cem", "es": {
-            **layer["es"], "init": "random", "validation_ics": self.settings.validation_ics}})  # fmt: skip
+        es_config = resolve_config(
+            {
+                **layer,
+                "algorithm": "cem",
+                "es": {
+                    **layer["es"],
+                    "init": "random",
+                    "validation_ics": self.settings.validation_ics,
+                },
+            }
+        )
         es = ESTrainer(es_config, copy.deepcopy(self.policy), None, self.plant, self.gains)
         base = self.iteration
 
         def relay(trainer: ESTrainer, record: dict[str, Any]) -> bool:
             self.iteration = base + int(record["generation"])
-            row: dict[str, Any] = {"iteration": self.iteration, "driver": "cem",
-                                   "elapsed_s": self.elapsed_s + time.perf_counter() - t0}  # fmt: skip
+            row: dict[str, Any] = {
+                "iteration": self.iteration,
+                "driver": "cem",
+                "elapsed_s": self.elapsed_s + time.perf_counter() - t0,
+            }
             keys = ("val_fail_rate", "val_cost", "val_best_fail_rate", "val_best_cost")
             row.update({k: record[k] for k in keys if k in record})
             return self.emit(cb, row)
@@ -367,14 +403,25 @@ class DAggerTrainer(NetworkTrainer):
         """The policy file (the best network), and beside it the run's state (`state_path`);
         none, and an older one removed, when no iteration finished or a CEM fine-tune followed
         the last one."""
-        art = c.save_policy(path, self.policy, "index", self.trainer_info(), self.plant,
-                            self.gains, self.settings.hysteresis)  # fmt: skip
+        art = c.save_policy(
+            path,
+            self.policy,
+            "index",
+            self.trainer_info(),
+            self.plant,
+            self.gains,
+            self.settings.hysteresis,
+        )
         snap = self.snapshot
         if snap is not None and snap.iteration == self.iteration:
             best = self.keeper.best
             kept = None if best is None else {"network": best["payload"], **self.keeper.summary()}
-            state = dataclasses.replace(snap, best=kept, candidates=self.keeper.candidates,
-                                        selected_row=self.selected_record())  # fmt: skip
+            state = dataclasses.replace(
+                snap,
+                best=kept,
+                candidates=self.keeper.candidates,
+                selected_row=self.selected_record(),
+            )
             write_state(state_path(path), state, art.sha256)
         else:
             state_path(path).unlink(missing_ok=True)

@@ -35,10 +35,24 @@ class ESTrainer(NetworkTrainer):
     score_key = "fitness_mean"
     curve_keys = ("fitness_mean", "fitness_best", "val_return")
     log_fields = (
-        "generation", "timesteps", "elapsed_s", "difficulty", "episode_steps", "fitness_mean",
-        "fitness_best", "fitness_elite", "fail_rate", "std_mean", "noise", "val_fail_rate",
-        "val_cost", "val_return", "val_best_fail_rate", "val_best_cost", "val_best_return",
-    )  # fmt: skip
+        "generation",
+        "timesteps",
+        "elapsed_s",
+        "difficulty",
+        "episode_steps",
+        "fitness_mean",
+        "fitness_best",
+        "fitness_elite",
+        "fail_rate",
+        "std_mean",
+        "noise",
+        "val_fail_rate",
+        "val_cost",
+        "val_return",
+        "val_best_fail_rate",
+        "val_best_cost",
+        "val_best_return",
+    )
 
     def single_threaded(self) -> bool:
         return self.config.es.workers == 1
@@ -53,9 +67,16 @@ class ESTrainer(NetworkTrainer):
         cls = STRATEGIES[config.algorithm.removesuffix("-force")]
         self.strategy: CEM | CMAES = cls(get_flat(self.policy), es, es_seed)
         self.rng = np.random.default_rng(ic_seed)
-        self.evaluator = PopulationEvaluator(self.policy.architecture, self.action_kind, None,
-                                             plant, self.gains, es.workers, es.fail_penalty,
-                                             es.executor)  # fmt: skip
+        self.evaluator = PopulationEvaluator(
+            self.policy.architecture,
+            self.action_kind,
+            None,
+            plant,
+            self.gains,
+            es.workers,
+            es.fail_penalty,
+            es.executor,
+        )
         self.validation_set = validation_ics(es.validation_ics)
         self.generation = int(resumed.get("generations", 0))
         self.timesteps = int(resumed.get("timesteps", 0))
@@ -181,6 +202,7 @@ class ESTrainer(NetworkTrainer):
         }
 
     def save(self, path: str | Path) -> Path:
-        art = c.save_policy(path, self.policy, self.action_kind, self.trainer_info(),
-                            self.plant, self.gains)  # fmt: skip
+        art = c.save_policy(
+            path, self.policy, self.action_kind, self.trainer_info(), self.plant, self.gains
+        )
         return Path(art.path or path)

@@ -48,8 +48,9 @@ def check_hyperparams(algorithm: str, hyperparams: Mapping[str, Any]) -> None:
     ours = {"seed", "verbose", "tensorboard_log", "device", "policy_kwargs", "_init_setup_model"}
     for key in hyperparams:
         if key in ours:
-            raise TrainingConfigError(f"--hyperparam {key}: set by csched itself (use --seed, "
-                                      "--hidden or --tensorboard)")  # fmt: skip
+            raise TrainingConfigError(
+                f"--hyperparam {key}: set by csched itself (use --seed, --hidden or --tensorboard)"
+            )
         if key not in taken:
             close = difflib.get_close_matches(key, sorted(taken - ours), n=1)
             hint = f"; did you mean {close[0]}?" if close else ""
@@ -160,9 +161,17 @@ class SB3Trainer(Trainer):
     score_key = "ep_reward_mean"
     curve_keys = ("ep_reward_mean", "success_rate")
     log_fields = (
-        "timesteps", "elapsed_s", "difficulty", "episodes", "ep_reward_mean", "ep_len_mean",
-        "success_rate", "val_fail_rate", "val_cost", "val_return",
-    )  # fmt: skip
+        "timesteps",
+        "elapsed_s",
+        "difficulty",
+        "episodes",
+        "ep_reward_mean",
+        "ep_len_mean",
+        "success_rate",
+        "val_fail_rate",
+        "val_cost",
+        "val_return",
+    )
 
     def __init__(
         self,
@@ -202,8 +211,9 @@ class SB3Trainer(Trainer):
 
     def _make_model(self, budget: Budget) -> BaseAlgorithm:
         hp = dict(self.config.sb3.hyperparams)
-        env = BatchedCartPoleVecEnv(self.config.sb3.n_envs, self.action_kind,
-                                    self.curriculum.difficulty, seed=self.seed)  # fmt: skip
+        env = BatchedCartPoleVecEnv(
+            self.config.sb3.n_envs, self.action_kind, self.curriculum.difficulty, seed=self.seed
+        )
         base = self.algorithm.removesuffix("-force")
         if base == "dqn" and budget.timesteps is not None:
             hp["learning_starts"] = min(hp.get("learning_starts", 100), budget.timesteps // 10)
@@ -252,8 +262,13 @@ class SB3Trainer(Trainer):
             self.validate_start(cb, self.validate_current)
             try:
                 with self.signal_stops():
-                    self.model.learn(total, callback=bridge, tb_log_name=self.algorithm,
-                                     reset_num_timesteps=False, progress_bar=False)  # fmt: skip
+                    self.model.learn(
+                        total,
+                        callback=bridge,
+                        tb_log_name=self.algorithm,
+                        reset_num_timesteps=False,
+                        progress_bar=False,
+                    )
                     self.stop_reasons = bridge.stop or {"timesteps": f"{total} reached"}
             except (ValueError, RuntimeError) as exc:
                 raise TrainingError(
