@@ -51,6 +51,16 @@ def _validation_ics(default: int) -> Any:
     )
 
 
+def _open_unit(default: float, help: str, flag: str | None = None) -> Any:
+    """A share or difficulty in (0, 1]."""
+    return setting(default, "float", help, flag=flag, low=0, low_open=True, high=1)
+
+
+def _unit(default: float, help: str, flag: str | None = None) -> Any:
+    """A share or step in [0, 1]."""
+    return setting(default, "float", help, flag=flag, low=0, high=1)
+
+
 @dataclass(frozen=True)
 class BudgetSettings(Settings):
     """Limits of the run; the first reached ends it. ES generations, CSNN epochs and DAgger
@@ -91,18 +101,14 @@ class ESSettings(Settings):
     """CEM / CMA-ES (and DAgger's optional CEM fine-tune): population, noise, ICs, selection."""
 
     popsize: int = setting(100, "int", "population size", flag="--popsize", low=2, high=10_000)
-    elite_frac: float = setting(
-        0.25, "float", "CEM elite fraction", flag="--elite-frac", low=0, low_open=True, high=1
-    )
+    elite_frac: float = _open_unit(0.25, "CEM elite fraction", flag="--elite-frac")
     std0: float = setting(
         0.05, "float", "CEM initial std", flag="--std0", low=0, low_open=True, high=100
     )
     extra_noise: float = setting(
         0.001, "float", "CEM extra variance at generation 0", flag="--extra-noise", low=0, high=100
     )
-    noise_decay: float = setting(
-        0.99, "float", "CEM extra variance factor per generation", low=0, low_open=True, high=1
-    )
+    noise_decay: float = _open_unit(0.99, "CEM extra variance factor per generation")
     noise_floor: float = setting(1e-3, "float", "CEM extra variance floor", low=0, high=100)
     std_floor: float = setting(1e-3, "float", "CEM std floor", low=0, low_open=True, high=100)
     sigma0: float = setting(
@@ -168,27 +174,14 @@ class ESSettings(Settings):
 class CurriculumSettings(Settings):
     """The ES curriculum of docs/model.md §6: c(g) = min(max, start + step * floor(g / every))."""
 
-    start: float = setting(
-        1.0,
-        "float",
-        "difficulty at generation 0",
-        flag="--curriculum-start",
-        low=0,
-        low_open=True,
-        high=1,
-    )
-    step: float = setting(
-        0.05,
-        "float",
-        "difficulty added every `every` generations",
-        flag="--curriculum-step",
-        low=0,
-        high=1,
+    start: float = _open_unit(1.0, "difficulty at generation 0", flag="--curriculum-start")
+    step: float = _unit(
+        0.05, "difficulty added every `every` generations", flag="--curriculum-step"
     )
     every: int = setting(
         100, "int", "generations per curriculum step", flag="--curriculum-every", low=1, high=10**6
     )
-    max: float = setting(1.0, "float", "highest difficulty", low=0, low_open=True, high=1)
+    max: float = _open_unit(1.0, "highest difficulty")
     min_steps: int = setting(
         100,
         "int",
@@ -197,9 +190,7 @@ class CurriculumSettings(Settings):
         low=1,
         high=MAX_EPISODE_STEPS,
     )
-    full_length_at: float = setting(
-        0.5, "float", "difficulty from which episodes are full length", low=0, high=1
-    )
+    full_length_at: float = _unit(0.5, "difficulty from which episodes are full length")
 
     def check_fields(self, where: str) -> None:
         if self.start > self.max:
@@ -255,7 +246,7 @@ class SB3Settings(Settings):
 
     def check_fields(self, where: str) -> None:
         for key, value in self.hyperparams.items():
-            if key in HYPERPARAMS and not isinstance(value, str):
+            if key in HYPERPARAMS and not isinstance(value, str | list):  # SB3 reads those itself
                 HYPERPARAMS[key].check(value, f"{where}.hyperparams.{key}")
 
 
@@ -263,14 +254,14 @@ class SB3Settings(Settings):
 class SuccessCurriculumSettings(Settings):
     """The SB3 curriculum of docs/model.md §6: raise c when episodes survive, lower it when not."""
 
-    start: float = setting(0.10, "float", "difficulty at the start", low=0, low_open=True, high=1)
-    up: float = setting(0.10, "float", "raise by", low=0, high=1)
-    down: float = setting(0.05, "float", "lower by", low=0, high=1)
+    start: float = _open_unit(0.10, "difficulty at the start")
+    up: float = _unit(0.10, "raise by")
+    down: float = _unit(0.05, "lower by")
     window: int = setting(100, "int", "episodes judged", low=1, high=10**6)
-    promote: float = setting(0.8, "float", "survival share that raises c", low=0, high=1)
-    demote: float = setting(0.4, "float", "survival share that lowers c", low=0, high=1)
-    low: float = setting(0.05, "float", "lowest difficulty", low=0, low_open=True, high=1)
-    high: float = setting(1.0, "float", "highest difficulty", low=0, low_open=True, high=1)
+    promote: float = _unit(0.8, "survival share that raises c")
+    demote: float = _unit(0.4, "survival share that lowers c")
+    low: float = _open_unit(0.05, "lowest difficulty")
+    high: float = _open_unit(1.0, "highest difficulty")
 
     def check_fields(self, where: str) -> None:
         if not self.low <= self.start <= self.high:
@@ -284,9 +275,15 @@ class CSNNSettings(Settings):
     trajectories: int = setting(
         5000, "int", "random episodes per controller", flag="--trajectories", low=1, high=100_000
     )
-    delta: float = setting(0.5, "float", "discount of the cost-to-go", low=0, low_open=True, high=1)
+    delta: float = _open_unit(0.5, "discount of the cost-to-go")
     validate_every: int = _validate_every(5)
     validation_ics: int = _validation_ics(100)
+
+
+def _oracle(name: str, default: int, help: str) -> Any:
+    """An oracle setting, bounded by the evaluation's declaration (csched.params)."""
+    rng = ORACLE_RANGES[name]
+    return setting(default, "int", f"oracle: {help}", low=rng.low, high=rng.high)
 
 
 @dataclass(frozen=True)
@@ -338,9 +335,7 @@ class DAggerSettings(Settings):
     epochs: int = setting(
         30, "int", "passes over the aggregated data per refit", flag="--epochs", low=1, high=10_000
     )
-    lr: float = setting(
-        1e-3, "float", "Adam learning rate", flag="--lr", low=0, low_open=True, high=1
-    )
+    lr: float = _open_unit(1e-3, "Adam learning rate", flag="--lr")
     batch_size: int = setting(512, "int", "minibatch size", low=1, high=1_000_000)
     critical_weight: float = setting(
         20.0,
@@ -397,20 +392,10 @@ class DAggerSettings(Settings):
         low=0,
         high=100,
     )
-    oracle_replan: int = setting(
-        ORACLE_REPLAN,
-        "int",
-        "oracle: control steps between decisions (the evaluation's oracle, see docs)",
-        low=ORACLE_RANGES["replan"].low,
-        high=ORACLE_RANGES["replan"].high,
+    oracle_replan: int = _oracle(
+        "replan", ORACLE_REPLAN, "control steps between decisions (the evaluation's oracle)"
     )
-    oracle_holds: int = setting(
-        ORACLE_HOLDS,
-        "int",
-        "oracle: longest hold, in replan units",
-        low=ORACLE_RANGES["holds"].low,
-        high=ORACLE_RANGES["holds"].high,
-    )
+    oracle_holds: int = _oracle("holds", ORACLE_HOLDS, "longest hold, in replan units")
     oracle_bases: str = setting(
         "vf,lqr", "str", "oracle: what a plan ends with", choices=("vf,lqr", "heuristic,vf,lqr")
     )
