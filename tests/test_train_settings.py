@@ -3,6 +3,7 @@ docs/training.md show the declared defaults and bounds, and every value is bound
 work (issue 24 item 4, each case as a test)."""
 
 import dataclasses
+import json
 import re
 from pathlib import Path
 
@@ -212,5 +213,16 @@ def test_a_duration_without_a_unit_is_refused_with_the_units_it_takes():
 
 def test_a_run_past_its_time_limit_says_why():
     over = Budget(seconds=5).reasons(7.04, unit="generation")["seconds"]
-    assert over.startswith("7.0 s >= 5 s; the generation under way at 5 s ran to its end")
+    assert over.startswith("7.0 s >= 5 s; limits are checked between generations, so the one ")
+    assert "under way at 5 s ran to its end" in over
     assert Budget(seconds=5).reasons(5.01)["seconds"] == "5.0 s >= 5 s"
+
+
+def test_a_time_stopped_es_run_says_the_generation_under_way_finished(tmp_path, capsys):
+    flags = ["--popsize", "4", "--ics", "1", "--box-ics", "0", "--validation-ics", "1"]
+    out, doc = tmp_path / "p.pt", tmp_path / "run.json"
+    argv = ["cem", "--budget", "0.001s", *flags, "--hidden", "4", "--no-eval", "--no-progress"]
+    assert main([*argv, "--out", str(out), "--json", str(doc)]) == 0
+    reason = json.loads(doc.read_text())["stop_reasons"]["seconds"]
+    assert ">= 0.001 s; limits are checked between generations" in reason
+    assert "stopped by seconds (" in capsys.readouterr().out

@@ -53,8 +53,8 @@ class Budget:
             detail = f"{elapsed_s:.1f} s >= {self.seconds:g} s"
             if round(elapsed_s, 1) > self.seconds:
                 detail += (
-                    f"; the {unit} under way at {self.seconds:g} s ran to its end (the limit "
-                    f"is checked between {unit}s), then the last candidate was validated"
+                    f"; limits are checked between {unit}s, so the one under way at "
+                    f"{self.seconds:g} s ran to its end, and the last candidate was then validated"
                 )
             out["seconds"] = detail
         if self.generations is not None and generations >= self.generations:
