@@ -45,13 +45,12 @@ from .params import (
     RewardWeights,
 )
 from .plant import DEFAULT_PLANT, as_states, failed, step, step_one
-from .policy import SchedulerPolicy
+from .policy import PolicyScheduler, SchedulerPolicy
 from .reward import preference_probs, preference_scores, shaped_reward
 from .rollout import Trajectory, rollout
 from .schedulers import (
     NO_INDEX,
     ConstantScheduler,
-    PolicyScheduler,
     PreferenceScheduler,
     Scheduler,
     held_choice,

@@ -30,7 +30,7 @@ from .params import (
     show_value,
 )
 from .plant import DEFAULT_PLANT
-from .policy import ACTIVATIONS, SchedulerPolicy
+from .policy import ACTIVATIONS, PolicyScheduler, SchedulerPolicy
 from .policyfile import (
     Checker,
     FileFormat,
@@ -42,7 +42,6 @@ from .policyfile import (
     read_torch_file,
     write_policy_file,
 )
-from .schedulers import PolicyScheduler
 
 FORMAT_NAME = "csched-policy"
 FORMAT_VERSION = 2

@@ -1,6 +1,6 @@
 """Shared command-line plumbing for every `csched-<verb>`.
 
-- The console-script entry points (`train`, `evaluate`, `export`, `run`, `sil`, `sweep`): each imports
+- The console-script entry points (`train`, `evaluate`, `export`, `run`, `sil`, `sweep`, `node`): each imports
   its command's module only when called, so Ctrl-C while torch loads is a clean exit 130.
 - `run_cli`: expected errors become one `prog: error: ...` line and exit 2, Ctrl-C exit 130,
   SIGTERM exit 143 after every `finally` has run (`csched.shutdown`).
@@ -33,6 +33,24 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 STDOUT = "-"
 """`--json -` writes the JSON document to standard output."""
+TRAIN_MODULES = frozenset(
+    {"torch", "stable_baselines3", "gymnasium", "cma", "ray", "tensorboard", "jinja2", "onnx"}
+)
+"""Top-level modules that only the `csched[train]` extra installs (training and export)."""
+
+
+def _needs_train_extra(prog: str, exc: ModuleNotFoundError) -> bool:
+    """For a training-side module missing from a deployment install: print which extra to
+    install, in one line, and return True."""
+    name = (exc.name or "").partition(".")[0]
+    if name not in TRAIN_MODULES:
+        return False
+    print(
+        f"{prog}: error: this needs csched's training side (module {name!r} is not installed): "
+        "pip install 'csched[train]'",
+        file=sys.stderr,
+    )
+    return True
 
 
 def run_cli(
@@ -49,6 +67,10 @@ def run_cli(
     except CschedError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except ModuleNotFoundError as exc:
+        if _needs_train_extra(prog, exc):
+            return EXIT_USAGE
+        raise
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -78,6 +100,10 @@ def _entry_point(prog: str, module: str) -> Callable[[], int]:
         except KeyboardInterrupt:
             print(f"{prog}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
+        except ModuleNotFoundError as exc:
+            if _needs_train_extra(prog, exc):
+                return EXIT_USAGE
+            raise
         return int(command.main())
 
     launch.__doc__ = f"`{prog}`."
@@ -90,6 +116,7 @@ export = _entry_point("csched-export", "csched.export.cli")
 run = _entry_point("csched-run", "csched.runtime.cli")
 sil = _entry_point("csched-sil", "csched.firmware_sim.cli")
 sweep = _entry_point("csched-sweep", "csched.trainer.sweep.cli")
+node = _entry_point("csched-node", "csched.firmware_sim.node_cli")
 
 
 class ArgumentParser(argparse.ArgumentParser):

@@ -5,10 +5,15 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
 from .errors import ConfigError
+from .observation import observe
+from .params import PlantParams
+from .plant import DEFAULT_PLANT
+from .schedulers import HeldMemory
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
 
@@ -68,3 +73,39 @@ class SchedulerPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs)
+
+
+class PolicyScheduler:
+    """A trained `SchedulerPolicy`: observe, forward, argmax (or f_max * tanh for force policies).
+
+    With a `hysteresis` margin > 0 the index scheduler holds (`held_choice`): it remembers the
+    indices it returned last, for a batch of the same size; `reset()` starts new episodes.
+    """
+
+    def __init__(
+        self,
+        policy: torch.nn.Module,
+        action_kind: str = "index",
+        plant: PlantParams = DEFAULT_PLANT,
+        name: str = "policy",
+        hysteresis: float = 0.0,
+    ) -> None:
+        self.policy = policy.eval()
+        self.action_kind = action_kind
+        self.plant = plant
+        self.name = name
+        self.hysteresis = hysteresis
+        self.memory = HeldMemory()
+
+    def reset(self) -> None:
+        """Forget the last indices: the next call starts every episode from the plain argmax."""
+        self.memory.reset()
+
+    @torch.no_grad()
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        out = self.policy(torch.from_numpy(observe(states, self.plant)))
+        if self.action_kind == "force":
+            return (self.plant.f_max * torch.tanh(out[:, 0])).double().numpy()
+        if not self.hysteresis:
+            return torch.argmax(out, dim=1).numpy()
+        return self.memory.choose(out.numpy(), self.hysteresis)

@@ -1,15 +1,14 @@
 """Schedulers: callables mapping states (N, 4) to controller indices (N,), or to forces for
-`action_kind == "force"` policies. Anything with that shape plugs into `rollout`."""
+`action_kind == "force"` policies. Anything with that shape plugs into `rollout`. No torch here:
+the trained network's scheduler, `PolicyScheduler`, lives beside it in `csched.policy`."""
 
 from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-import torch
 
 from .errors import ConfigError
-from .observation import observe
 from .params import CONTROLLERS, PlantParams
 from .plant import DEFAULT_PLANT
 from .reward import preference_scores
@@ -108,39 +107,3 @@ class HeldMemory:
         """`held_choice` of `logits` (N, 3) after the indices remembered for this batch;
         remembers (and returns) the picks."""
         return self.keep(held_choice(logits, self.last(len(logits)), margin))
-
-
-class PolicyScheduler:
-    """A trained `SchedulerPolicy`: observe, forward, argmax (or f_max * tanh for force policies).
-
-    With a `hysteresis` margin > 0 the index scheduler holds (`held_choice`): it remembers the
-    indices it returned last, for a batch of the same size; `reset()` starts new episodes.
-    """
-
-    def __init__(
-        self,
-        policy: torch.nn.Module,
-        action_kind: str = "index",
-        plant: PlantParams = DEFAULT_PLANT,
-        name: str = "policy",
-        hysteresis: float = 0.0,
-    ) -> None:
-        self.policy = policy.eval()
-        self.action_kind = action_kind
-        self.plant = plant
-        self.name = name
-        self.hysteresis = hysteresis
-        self.memory = HeldMemory()
-
-    def reset(self) -> None:
-        """Forget the last indices: the next call starts every episode from the plain argmax."""
-        self.memory.reset()
-
-    @torch.no_grad()
-    def __call__(self, states: np.ndarray) -> np.ndarray:
-        out = self.policy(torch.from_numpy(observe(states, self.plant)))
-        if self.action_kind == "force":
-            return (self.plant.f_max * torch.tanh(out[:, 0])).double().numpy()
-        if not self.hysteresis:
-            return torch.argmax(out, dim=1).numpy()
-        return self.memory.choose(out.numpy(), self.hysteresis)

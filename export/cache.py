@@ -17,7 +17,6 @@ else `~/.cache/csched/export`.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -31,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from csched.errors import OperationError
+from csched.iofiles import sha256_file
 from csched.shutdown import deferred_signals
 
 CACHE_ENV = "CSCHED_EXPORT_CACHE"
@@ -51,14 +51,6 @@ def default_cache_dir() -> Path:
     xdg = os.environ.get("XDG_CACHE_HOME", "")
     base = Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache"  # XDG: relative = unset
     return base / "csched" / "export"
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 16), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _others_may_write(st: os.stat_result) -> bool:

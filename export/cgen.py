@@ -143,6 +143,10 @@ MAX_PREFIX = 31
 """C99 guarantees 31 significant characters for external identifiers; stay inside that."""
 
 
+DEFAULT_PREFIX = "csched_policy"
+"""The C prefix and file stem of an export unless the user names one."""
+
+
 def check_prefix(prefix: str) -> str:
     """Return `prefix` if it is a usable C identifier stem, else raise ConfigError saying why."""
     if not _IDENT.match(prefix):

@@ -14,14 +14,14 @@ from csched.iofiles import atomic_write_text
 from csched.observation import OBS_MAP_ID, OBS_NAMES
 from csched.params import CONTROLLERS
 
-from .cgen import c_array, c_int, check_prefix
+from .cgen import DEFAULT_PREFIX, c_array, c_int, check_prefix
+from .model import ExportModel, as_model
 from .render import render
-from .weights import Dense, dense_layers, source_sha256
+from .weights import Dense
 
 HEADER_FORMAT_VERSION = 2
 """Version of the generated C API; bump when a function or macro changes meaning."""
 
-DEFAULT_PREFIX = "csched_policy"
 NO_INDEX = -1
 """What `<prefix>_step` returns for a force policy or a non-finite state (no controller)."""
 
@@ -71,11 +71,14 @@ def _numbers_text(int8: bool) -> str:
 
 
 def generate_c_header(
-    artifact: PolicyArtifact, prefix: str = DEFAULT_PREFIX, int8: bool = False
+    source: PolicyArtifact | ExportModel, prefix: str = DEFAULT_PREFIX, int8: bool = False
 ) -> str:
-    """The header text for `artifact`: pure, and byte-identical for the same policy and options."""
+    """The header text for a policy (or its export model): pure, and byte-identical for the same
+    policy and options."""
     p = check_prefix(prefix)
-    layers = dense_layers(artifact, int8)
+    model = as_model(source)
+    artifact = model.artifact
+    layers = model.layers(int8)
     is_force = artifact.action_kind == "force"
     plant = artifact.plant
     period_us = round(plant.period * 1e6)
@@ -91,7 +94,7 @@ def generate_c_header(
         version=__version__,
         format_version=HEADER_FORMAT_VERSION,
         name=artifact.name,
-        sha=source_sha256(artifact),
+        sha=model.sha256,
         arch="-".join(str(s) for s in artifact.policy.sizes),
         activation=artifact.policy.activation,
         numbers=_numbers_text(int8),
@@ -114,13 +117,13 @@ def generate_c_header(
 
 
 def write_c_header(
-    artifact: PolicyArtifact,
+    source: PolicyArtifact | ExportModel,
     out_dir: str | Path,
     prefix: str = DEFAULT_PREFIX,
     int8: bool = False,
 ) -> Path:
     """Write `<out_dir>/<prefix>.h` atomically and return its path."""
-    text = generate_c_header(artifact, prefix, int8)
+    text = generate_c_header(source, prefix, int8)
     path = Path(out_dir) / f"{check_prefix(prefix)}.h"
     atomic_write_text(path, text)
     return path

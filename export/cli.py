@@ -32,7 +32,13 @@ def _parser() -> argparse.ArgumentParser:
         "that torch, onnxruntime, the compiled C and a Cortex-M4F (QEMU) agree.",
     )
     p.add_argument("policy", help="a csched policy file (policy.pt)")
-    p.add_argument("--to", choices=FORMATS, default="all", help="what to write (default: all)")
+    p.add_argument(
+        "--to",
+        choices=FORMATS,
+        default="all",
+        help="what to write: c, onnx, bundle (-o DIR becomes a bundle: header, host library, "
+        "ONNX, manifest.json) or all (the bundle's files into -o) (default: all)",
+    )
     p.add_argument(
         "-o", "--out-dir", metavar="DIR", default=".", help="output directory (default: .)"
     )

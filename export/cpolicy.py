@@ -13,8 +13,7 @@ import numpy as np
 from csched.errors import InputError, OperationError
 from csched.schedulers import HeldMemory
 
-from .cgen import check_prefix
-from .cheader import DEFAULT_PREFIX
+from .cgen import DEFAULT_PREFIX, check_prefix
 
 
 def _f32(a: np.ndarray, cols: int, what: str) -> np.ndarray:

@@ -12,13 +12,13 @@ from csched.rollout import rollout
 from csched.schedulers import Scheduler
 
 from .cpolicy import CPolicy, CScheduler
+from .model import ExportModel, NumpyScheduler, as_model
 from .reference import Reference
 from .reports import Int8Report
-from .weights import NumpyScheduler
 
 
 def int8_report(
-    artifact: PolicyArtifact,
+    source: PolicyArtifact | ExportModel,
     c_policy: CPolicy | None,
     states: np.ndarray,
     float_c_policy: CPolicy | None = None,
@@ -27,8 +27,10 @@ def int8_report(
 
     The closed loop runs the compiled C when given (the code that ships), else the numpy emulation.
     """
-    q = NumpyScheduler(artifact, int8=True)
-    f = NumpyScheduler(artifact, int8=False)
+    model = as_model(source)
+    artifact = model.artifact
+    q = NumpyScheduler(model, int8=True)
+    f = NumpyScheduler(model, int8=False)
 
     def agreement(at: np.ndarray) -> float:
         if artifact.action_kind == "force":
@@ -38,7 +40,7 @@ def int8_report(
 
     c_diff, c_mism, c_held = None, None, None
     if c_policy is not None:
-        ref = Reference.build(artifact, states, q.logits(states))
+        ref = Reference.build(model, states, q.logits(states))
         c_out = c_policy.logits_batch(c_policy.observe_batch(states))
         index = None if artifact.action_kind == "force" else c_policy.select_batch(states)
         c_mism, _, _, c_diff = ref.compare(c_out, index)

@@ -23,7 +23,7 @@ from csched.iofiles import atomic_write_bytes
 from csched.observation import observation_spec
 from csched.params import CONTROLLERS
 
-from .weights import dense_layers, source_sha256
+from .model import ExportModel, as_model
 
 OPSET = 17
 IR_VERSION = 8
@@ -53,10 +53,13 @@ def _obs_nodes(plant, inits: list, nodes: list) -> str:
 
 
 def build_onnx(
-    artifact: PolicyArtifact, raw_state: bool = False, int8: bool = False
+    source: PolicyArtifact | ExportModel, raw_state: bool = False, int8: bool = False
 ) -> onnx.ModelProto:
-    """The ONNX model for `artifact` (int8: weights stored int8 with per-row DequantizeLinear)."""
-    layers = dense_layers(artifact, int8)
+    """The ONNX model of a policy or its export model (int8: weights stored int8 with per-row
+    DequantizeLinear)."""
+    model = as_model(source)
+    artifact = model.artifact
+    layers = model.layers(int8)
     inits: list[onnx.TensorProto] = []
     nodes: list[onnx.NodeProto] = []
     if raw_state:
@@ -102,23 +105,27 @@ def build_onnx(
     graph = helper.make_graph(
         nodes, f"csched_{artifact.action_kind}_policy", inputs, outputs, inits
     )
-    model = helper.make_model(
+    onnx_model = helper.make_model(
         graph,
         opset_imports=[helper.make_opsetid("", OPSET)],
         producer_name="csched",
         producer_version=__version__,
         doc_string=f"csched {artifact.action_kind} policy {artifact.name}",
     )
-    model.ir_version = IR_VERSION
-    helper.set_model_props(model, onnx_metadata(artifact, raw_state, int8))
-    return model
+    onnx_model.ir_version = IR_VERSION
+    helper.set_model_props(onnx_model, onnx_metadata(model, raw_state, int8))
+    return onnx_model
 
 
-def onnx_metadata(artifact: PolicyArtifact, raw_state: bool, int8: bool) -> dict[str, str]:
+def onnx_metadata(
+    source: PolicyArtifact | ExportModel, raw_state: bool, int8: bool
+) -> dict[str, str]:
     """The metadata_props every csched ONNX file carries."""
+    model = as_model(source)
+    artifact = model.artifact
     return {
         "csched_version": __version__,
-        "policy_sha256": source_sha256(artifact),
+        "policy_sha256": model.sha256,
         "policy_name": artifact.name,
         "action_kind": artifact.action_kind,
         "controllers": json.dumps(list(CONTROLLERS)),
@@ -133,10 +140,13 @@ def onnx_metadata(artifact: PolicyArtifact, raw_state: bool, int8: bool) -> dict
 
 
 def export_onnx(
-    artifact: PolicyArtifact, path: str | Path, raw_state: bool = False, int8: bool = False
+    source: PolicyArtifact | ExportModel,
+    path: str | Path,
+    raw_state: bool = False,
+    int8: bool = False,
 ) -> Path:
     """Write the checked ONNX model to `path` atomically and return the path."""
-    model = build_onnx(artifact, raw_state, int8)
+    model = build_onnx(source, raw_state, int8)
     try:
         onnx.checker.check_model(model, full_check=True)
     except onnx.checker.ValidationError as exc:

@@ -2,12 +2,16 @@
 
 Nothing lands in the output directory unless every file was generated (and, by default,
 verified): a failed or interrupted export (an error, Ctrl-C, or SIGTERM through csched-export)
-leaves the directory as it was; the staging directory is removed on the way out.
+leaves the directory as it was; the staging directory is removed on the way out. `bundle` and
+`all` write the same files (header, host library, both ONNX, `manifest.json`, see
+`csched.bundle`): `bundle` makes `-o DIR` the bundle by renaming the staged directory into place,
+`all` moves the files into an existing directory, the manifest last.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 from contextlib import ExitStack
@@ -20,17 +24,19 @@ from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
 from csched.shutdown import deferred_signals
 
+from .bundle import check_bundle_target, install_bundle, manifest, write_manifest
 from .cbuild import build_shared
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX, write_c_header
 from .cortexm import missing_tools, target_size
 from .cpolicy import CPolicy
+from .model import ExportModel
 from .onnx_export import export_onnx
 from .reports import VerifySummary
 from .states import N_STATES
 from .verify import verify
 
-FORMATS = ("c", "onnx", "all")
+FORMATS = ("c", "onnx", "bundle", "all")
 STAGE_PREFIX = ".csched-export-"
 """The staging directory inside the output directory (removed however the export ends)."""
 
@@ -71,10 +77,12 @@ def export_policy(
     target: bool = True,
     cache: bool = True,
 ) -> ExportResult:
-    """Export `artifact` as `to` ("c", "onnx" or "all") into `out_dir`; verify unless told not to.
+    """Export `artifact` as `to` ("c", "onnx", "bundle" or "all") into `out_dir`; verify unless
+    told not to.
 
     Files: `<prefix>.h` (int8 weights with `int8`), `<prefix>.onnx` (input obs) and
-    `<prefix>_state.onnx` (input state). `target` adds the Cortex-M4F run when its tools exist.
+    `<prefix>_state.onnx` (input state); a bundle adds `lib<prefix>.so` (the header built for
+    this host) and `manifest.json`. `target` adds the Cortex-M4F run when its tools exist.
     `cache=False` compiles the host libraries in a private temporary directory, removed after.
     """
     if to not in FORMATS:
@@ -83,24 +91,35 @@ def export_policy(
         raise ConfigError("--int8 quantises the C header; use --to c or --to all")
     p = check_prefix(prefix)
     out = Path(out_dir)
-    _writable_dir(out)
-    want_c, want_onnx = to in ("c", "all"), to in ("onnx", "all")
-    stages = 1 + want_onnx + (3 if run_verify else 0)
+    whole = to == "bundle"  # the bundle is the directory, renamed in; else files move into it
+    if whole:
+        check_bundle_target(out)
+    _writable_dir(out.parent if whole else out)
+    want_bundle = to in ("bundle", "all")
+    want_c, want_onnx = want_bundle or to == "c", want_bundle or to == "onnx"
+    stages = 1 + want_onnx + (3 if run_verify else 0) + want_bundle
     with ExitStack() as stack:
         bar = stack.enter_context(
             tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
         )
         with deferred_signals():  # each directory is the stack's to remove before a signal lands
             stage = Path(
-                stack.enter_context(tempfile.TemporaryDirectory(prefix=STAGE_PREFIX, dir=out))
+                stack.enter_context(
+                    tempfile.TemporaryDirectory(
+                        prefix=STAGE_PREFIX,
+                        dir=out.parent if whole else out,
+                        ignore_cleanup_errors=whole,  # renamed into place when complete
+                    )
+                )
             )
             build_dir = None
             if not cache:
                 build_dir = stack.enter_context(tempfile.TemporaryDirectory(prefix="csched-build-"))
         shipped: list[Path] = []
         bar.set_description("C header")
-        float_header = write_c_header(artifact, stage / "float", p)
-        header = write_c_header(artifact, stage, p, int8=int8) if int8 else None
+        model = ExportModel(artifact)  # every writer below takes it: one calibration per export
+        float_header = write_c_header(model, stage / "float" if int8 else stage, p)
+        header = write_c_header(model, stage, p, int8=int8) if int8 else None
         if want_c:
             shipped.append(header or float_header)
         bar.update()
@@ -108,8 +127,8 @@ def export_policy(
         if want_onnx:
             bar.set_description("ONNX")
             onnx_paths = [
-                export_onnx(artifact, stage / f"{p}.onnx"),
-                export_onnx(artifact, stage / f"{p}_state.onnx", raw_state=True),
+                export_onnx(model, stage / f"{p}.onnx"),
+                export_onnx(model, stage / f"{p}_state.onnx", raw_state=True),
             ]
             shipped += onnx_paths
             bar.update()
@@ -123,7 +142,7 @@ def export_policy(
             tools = missing_tools()
             run_target = target and want_c and not tools
             summary = verify(
-                artifact,
+                model,
                 c_float,
                 onnx_paths,
                 n_states,
@@ -144,6 +163,19 @@ def export_policy(
             bar.update(2)
         if summary is not None and not summary.passed:
             return ExportResult([], summary)
+        if want_bundle:
+            bar.set_description("bundle")
+            shipped_header = header or float_header
+            library = stage / f"lib{p}.so"
+            shutil.copyfile(build_shared(shipped_header, p, build_dir), library)
+            roles = dict(zip(("header", "onnx", "onnx_state"), shipped, strict=True))
+            roles["library"] = library
+            shipped += [library, write_manifest(stage, manifest(model, roles, p, int8, summary))]
+            bar.update()
+        if whole:
+            shutil.rmtree(stage / "float", ignore_errors=True)
+            install_bundle(stage, out)
+            return ExportResult([out / path.name for path in shipped], summary)
         files = []
         for path in shipped:
             final = out / path.name

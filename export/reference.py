@@ -21,7 +21,7 @@ from csched.params import CONTROLLERS
 from csched.schedulers import held_choice
 
 from .cheader import NO_INDEX
-from .weights import dense_layers
+from .model import ExportModel, as_model
 
 if TYPE_CHECKING:
     from .cpolicy import CPolicy
@@ -41,9 +41,11 @@ INT8_FAILURE_GOAL = 1.0
 """int8 may add at most this many percentage points of benchmark failures."""
 
 
-def output_scale(artifact: PolicyArtifact, obs: np.ndarray) -> np.ndarray:
+def output_scale(source: PolicyArtifact | ExportModel, obs: np.ndarray) -> np.ndarray:
     """Per state: max(1, max_o sum_i |w_oi h_i| + |b_o|) of the output layer, in float64."""
-    layers = dense_layers(artifact)
+    model = as_model(source)
+    artifact = model.artifact
+    layers = model.layers()
     h = obs.astype(np.float64)
     for layer in layers[:-1]:
         h = h @ layer.weight.T.astype(np.float64) + layer.bias
@@ -65,15 +67,20 @@ class Reference:
 
     @classmethod
     def build(
-        cls, artifact: PolicyArtifact, states: np.ndarray, outputs: np.ndarray | None = None
+        cls,
+        source: PolicyArtifact | ExportModel,
+        states: np.ndarray,
+        outputs: np.ndarray | None = None,
     ) -> Reference:
         """Torch outputs (or the given ones, e.g. the int8 emulation) for `states`."""
+        model = as_model(source)
+        artifact = model.artifact
         obs = observe(states, artifact.plant)
         if outputs is None:
             with torch.no_grad():
                 outputs = artifact.policy.eval()(torch.from_numpy(obs)).numpy()
         out = np.asarray(outputs, dtype=np.float64)
-        scale = output_scale(artifact, obs)
+        scale = output_scale(model, obs)
         if out.shape[1] > 1:
             top = np.sort(out, axis=1)
             ties = (top[:, -1] - top[:, -2]) < TIE_GAP * scale

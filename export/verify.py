@@ -21,11 +21,11 @@ from .cheader import DEFAULT_PREFIX
 from .cortexm import run_on_target
 from .cpolicy import CPolicy
 from .int8_study import int8_report
+from .model import ExportModel, NumpyScheduler, as_model
 from .nonfinite import NonFiniteCheck, host_check, violations
 from .reference import Reference
 from .reports import BackendRow, HeldSummary, TargetCheck, VerifySummary
 from .states import N_STATES, VERIFY_SEED, verification_states
-from .weights import NumpyScheduler, source_sha256
 
 TARGET_STATES = 1000
 """Benchmark-distribution states run on the Cortex-M4F (plus the edge cases)."""
@@ -72,7 +72,7 @@ def _controller_diff(c_policy: CPolicy, artifact: PolicyArtifact, states: np.nda
 
 
 def target_check(
-    artifact: PolicyArtifact,
+    source: PolicyArtifact | ExportModel,
     header: Path,
     prefix: str,
     int8: bool,
@@ -80,12 +80,14 @@ def target_check(
     work_dir: Path | None = None,
 ) -> TargetCheck:
     """Run `header` on the Cortex-M4F for `states`; compare with torch (or the int8 emulation)."""
+    model = as_model(source)
+    artifact = model.artifact
     run = run_on_target(header, states, prefix, work_dir)
     nonfinite = NonFiniteCheck(
         len(run.nonfinite_rows), violations(run.nonfinite_rows, run.nonfinite_held_rows)
     )
-    emulated = NumpyScheduler(artifact, int8=True).logits(states) if int8 else None
-    ref = Reference.build(artifact, states, emulated)
+    emulated = NumpyScheduler(model, int8=True).logits(states) if int8 else None
+    ref = Reference.build(model, states, emulated)
     index = run.indices if artifact.action_kind == "index" else None
     mism, tie_mism, diff, scaled = ref.compare(run.outputs, index)
     held_mism = held_tie_mism = None
@@ -101,7 +103,7 @@ def target_check(
 
 
 def verify(
-    artifact: PolicyArtifact,
+    source: PolicyArtifact | ExportModel,
     c_policy: CPolicy | None = None,
     onnx_paths: list[Path] | tuple[Path, ...] = (),
     n_states: int = N_STATES,
@@ -117,8 +119,10 @@ def verify(
     `int8_c_policy` (or `int8`) adds the int8 report; `target_header` also runs that header on
     the Cortex-M4F (QEMU) for `target_states` benchmark-distribution states plus the edge cases.
     """
+    model = as_model(source)
+    artifact = model.artifact
     states = verification_states(n_states, seed, artifact.plant)
-    ref = Reference.build(artifact, states)
+    ref = Reference.build(model, states)
     force_kind = artifact.action_kind == "force"
     f_max = artifact.plant.f_max
     margin = artifact.hysteresis
@@ -151,19 +155,19 @@ def verify(
         nonfinite = host_check(c_policy)
     report = None
     if int8 or int8_c_policy is not None:
-        report = int8_report(artifact, int8_c_policy, states, c_policy)
+        report = int8_report(model, int8_c_policy, states, c_policy)
     target = None
     if target_header is not None:
         pick = np.r_[np.arange(min(target_states, n_states)), np.arange(n_states, len(states))]
         is_int8 = int8 or int8_c_policy is not None
-        target = target_check(artifact, Path(target_header), target_prefix, is_int8, states[pick])
+        target = target_check(model, Path(target_header), target_prefix, is_int8, states[pick])
     held_summary = None
     if held is not None:
         held_summary = HeldSummary(
             float(np.float32(margin)), len(held.index), held.kept, int(held.ties.sum())
         )
     return VerifySummary(
-        artifact.name, source_sha256(artifact), artifact.action_kind, len(states),
+        artifact.name, model.sha256, artifact.action_kind, len(states),
         len(states) - n_states, int(ref.ties.sum()), float(ref.scale.max()), rows,
         controller_diff, nonfinite, report, target, digest=artifact.digest, held=held_summary,
     )  # fmt: skip

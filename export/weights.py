@@ -1,5 +1,5 @@
 """The network as plain float32 arrays, its int8 quantisation, and a numpy forward that emulates
-the generated C (float or int8) so closed-loop numbers can be computed without a compiler."""
+the generated C (float or int8); `csched.export.model` builds them once per export."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
 from csched.initial import box_ics
 from csched.observation import observe
-from csched.schedulers import HeldMemory
 
 INT8_MAX = 127
 CALIBRATION_N = 20_000
@@ -49,8 +48,15 @@ def dense_layers(artifact: PolicyArtifact, int8: bool = False) -> list[Dense]:
     """The artifact's Linear layers as float32 arrays; checks them.
 
     With `int8` the hidden layers are quantised and each of their biases absorbs the layer's
-    mean quantisation error on calibration states (bias correction), see `bias_corrected`.
+    mean quantisation error on calibration states (bias correction, see `calibrated`). An export
+    builds them once, through `csched.export.model.ExportModel`.
     """
+    layers = float_layers(artifact)
+    return calibrated(layers, artifact) if int8 else layers
+
+
+def float_layers(artifact: PolicyArtifact) -> list[Dense]:
+    """The artifact's Linear layers as float32 arrays; ConfigError for NaN/inf or a wrong input."""
     layers = []
     for k, lin in enumerate(artifact.policy.linear_layers()):
         w = lin.weight.detach().cpu().numpy().astype(np.float32)
@@ -60,8 +66,11 @@ def dense_layers(artifact: PolicyArtifact, int8: bool = False) -> list[Dense]:
         layers.append(Dense(w, b))
     if layers[0].n_in != 5:
         raise ConfigError(f"the network takes {layers[0].n_in} inputs; csched exports need 5")
-    if not int8:
-        return layers
+    return layers
+
+
+def calibrated(layers: list[Dense], artifact: PolicyArtifact) -> list[Dense]:
+    """The int8 layers of `layers`: the int8 calibration (bias correction on calibration states)."""
     calibration = observe(calibration_states(), artifact.plant)
     return bias_corrected(layers, artifact.policy.activation, calibration)
 
@@ -120,36 +129,6 @@ def forward(
         if k < len(layers) - 1:
             h = np.maximum(h, np.float32(0)) if activation == "relu" else np.tanh(h)
     return h.astype(np.float32)
-
-
-class NumpyScheduler:
-    """A scheduler running the numpy emulation of the exported net (int8 or float) for `rollout`;
-    it holds with the artifact's margin (`held_choice`) as the header does; `reset()` forgets."""
-
-    def __init__(self, artifact: PolicyArtifact, int8: bool = True) -> None:
-        self.layers = dense_layers(artifact, int8)
-        self.int8 = int8
-        self.activation = artifact.policy.activation
-        self.action_kind = artifact.action_kind
-        self.plant = artifact.plant
-        self.name = f"{artifact.name}-{'int8' if int8 else 'float'}"
-        self.hysteresis = artifact.hysteresis
-        self.memory = HeldMemory()
-
-    def reset(self) -> None:
-        self.memory.reset()
-
-    def logits(self, states: np.ndarray) -> np.ndarray:
-        """Network outputs (N, n_out) for states (N, 4)."""
-        return forward(self.layers, observe(states, self.plant), self.activation, self.int8)
-
-    def __call__(self, states: np.ndarray) -> np.ndarray:
-        out = self.logits(states)
-        if self.action_kind == "force":
-            return self.plant.f_max * np.tanh(out[:, 0].astype(np.float64))
-        if not self.hysteresis:
-            return np.argmax(out, axis=1)
-        return self.memory.choose(out, self.hysteresis)
 
 
 def source_sha256(artifact: PolicyArtifact) -> str:

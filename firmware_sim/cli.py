@@ -15,8 +15,9 @@ from tqdm import tqdm
 
 import csched as c
 from csched import cli
+from csched.bundle import Bundle
 from csched.errors import ConfigError
-from csched.runtime import as_artifact, backend_names, resolve_fallback
+from csched.runtime import as_source, backend_names, resolve_fallback
 from csched.runtime.can import (
     BusConfig,
     check_trace_path,
@@ -50,7 +51,12 @@ def _parser() -> argparse.ArgumentParser:
         "(1 kHz plant, 100 Hz firmware) and a scheduler node exchange STATE/INDEX frames; the "
         "report compares every episode with the pure simulation and counts every frame.",
     )
-    p.add_argument("policy", nargs="?", type=Path, help="policy file (.pt) from csched-train")
+    p.add_argument(
+        "policy",
+        nargs="?",
+        type=Path,
+        help="policy file (.pt) from csched-train, or a bundle directory (csched-export --to bundle)",
+    )
     p.add_argument(
         "--cleanup",
         action="store_true",
@@ -233,7 +239,7 @@ def _cleanup() -> int:
 
 
 def _quantisation(args: argparse.Namespace, json_out: str | Path | None) -> int:
-    art = as_artifact(args.policy)
+    art = as_source(args.policy)
     ics = _ics(args)
     with tqdm(
         total=len(ics), desc="quantisation", unit="ep", file=sys.stderr, disable=args.no_progress
@@ -253,8 +259,11 @@ def _options(args: argparse.Namespace, json_out: str | Path | None) -> SilOption
         raise ConfigError("--safe-controller must be SM, VF or LQR (the firmware needs one)")
     trace = None if args.trace is None else check_trace_path(args.trace)
     work_dir = None if args.work_dir is None else cli.output_dir(args.work_dir, "--work-dir")
-    as_artifact(args.policy)
     pil = args.backend == PIL_BACKEND
+    if isinstance(as_source(args.policy), Bundle) and pil:
+        raise ConfigError(
+            f"--backend {PIL_BACKEND} builds the firmware from the policy file: give the .pt"
+        )
     bus, netns = (pil_bus(args.interface, args.netns, args.mode), False) if pil else _bus(args)
     firmware = FirmwareConfig(
         mode=args.mode,

@@ -9,7 +9,8 @@ artifact's held selection (`c.held_choice` with its hysteresis margin) from the 
 step before, which both runs share up to the first divergence; with a margin, a fault before
 it also explains it (the scheduler remembers its own answer, not the index the plant held).
 The pure simulation runs in chunks as the SIL consumes episodes, so its memory does not grow
-with the IC count.
+with the IC count. It runs the policy file's torch network, or a bundle's own C library (float or
+int8 as exported, without torch): `ReferenceNet`.
 """
 
 from __future__ import annotations
@@ -21,13 +22,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import torch
 
 import csched as c
-from csched.artifact import PolicyArtifact
+from csched.bundle import Bundle
+from csched.export.cpolicy import CPolicy, CScheduler
 from csched.metrics import penalised_costs, raw_costs
-from csched.runtime import summary_from_arrays
+from csched.runtime import PolicySource, summary_from_arrays
 from csched.runtime.can import QuantisedScheduler, quantise
+from csched.schedulers import HeldMemory, Scheduler
 
 from .records import EpisodeRecord
 
@@ -52,13 +54,78 @@ def chunks(n: int, size: int = CHUNK) -> Iterator[slice]:
         yield slice(start, min(start + size, n))
 
 
+class LogitsScheduler:
+    """A vectorised scheduler over any logits function, holding by `margin` (`HeldMemory`)."""
+
+    action_kind = "index"
+
+    def __init__(
+        self, logits: Callable[[np.ndarray], np.ndarray], margin: float, name: str
+    ) -> None:
+        self.logits, self.margin, self.name = logits, margin, name
+        self.memory = HeldMemory()
+
+    def reset(self) -> None:
+        self.memory.reset()
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        z = self.logits(states)
+        return self.memory.choose(z, self.margin) if self.margin else np.argmax(z, axis=1)
+
+
+class ReferenceNet:
+    """The network the pure simulation runs: a policy file's torch layers, or the bundle file
+    the SIL's backend runs (its C library, float or int8 as exported, or its ONNX; no torch).
+    Its picks hold by the source's margin."""
+
+    def __init__(self, source: PolicySource, backend: str = "c") -> None:
+        self.source = source
+        self.hysteresis = source.hysteresis
+        self.c_policy: CPolicy | None = None
+        self.session: Any = None
+        if isinstance(source, Bundle) and backend == "onnx":
+            from csched.runtime.backend_onnx import single_thread_session
+
+            self.session = single_thread_session(source.files["onnx_state"])
+        elif isinstance(source, Bundle):
+            self.c_policy = CPolicy(source.files["library"], source.prefix)
+
+    def scheduler(self) -> Scheduler:
+        """A fresh vectorised scheduler for `c.rollout`."""
+        if self.c_policy is not None:
+            return CScheduler(self.c_policy, self.source.name)
+        if self.session is not None:
+            return LogitsScheduler(self.logits, self.hysteresis, self.source.name)
+        return self.source.scheduler()  # type: ignore[attr-defined, no-any-return]
+
+    def logits(self, states: np.ndarray) -> np.ndarray:
+        """Policy outputs (N, 3) for raw states (N, 4)."""
+        states = np.atleast_2d(states)
+        if self.c_policy is not None:
+            return self.c_policy.logits_batch(self.c_policy.observe_batch(states))
+        if self.session is not None:
+            feed = {"state": np.asarray(states, np.float32)}
+            return np.asarray(self.session.run(["logits"], feed)[0])
+        import torch  # a policy file: the training side is installed
+
+        with torch.inference_mode():
+            obs = torch.from_numpy(c.observe(states, self.source.plant))
+            return self.source.policy(obs).numpy()  # type: ignore[attr-defined, no-any-return]
+
+
+def as_reference(source: PolicySource | ReferenceNet) -> ReferenceNet:
+    """`source` itself when it is a ReferenceNet, else the reference network of the source."""
+    return source if isinstance(source, ReferenceNet) else ReferenceNet(source)
+
+
 def reference_episodes(
-    artifact: PolicyArtifact, ics: np.ndarray, steps: int, chunk: int = CHUNK
+    source: PolicySource | ReferenceNet, ics: np.ndarray, steps: int, chunk: int = CHUNK
 ) -> Iterator[SimEpisode]:
     """`c.rollout` of the policy on `ics`, episode by episode, `chunk` ICs simulated at a time."""
-    sched = artifact.scheduler()
+    net = as_reference(source)
+    sched, plant, gains = net.scheduler(), net.source.plant, net.source.gains
     for part in chunks(len(ics), chunk):
-        sim = c.rollout(ics[part], sched, steps, artifact.plant, artifact.gains)
+        sim = c.rollout(ics[part], sched, steps, plant, gains)
         costs = raw_costs(sim)
         for row in range(sim.n):
             yield SimEpisode(
@@ -68,16 +135,9 @@ def reference_episodes(
             )
 
 
-def logits(artifact: PolicyArtifact, states: np.ndarray) -> np.ndarray:
-    """Policy outputs (N, 3) for raw states (N, 4)."""
-    with torch.inference_mode():
-        obs = torch.from_numpy(c.observe(np.atleast_2d(states), artifact.plant))
-        return artifact.policy(obs).numpy()
-
-
-def held(artifact: PolicyArtifact, z: np.ndarray, previous: np.ndarray) -> np.ndarray:
-    """The artifact's picks (N,) for logits (N, 3) after indices `previous` (N,)."""
-    return c.held_choice(z, previous, artifact.hysteresis)
+def held(net: ReferenceNet, z: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """The policy's picks (N,) for logits (N, 3) after indices `previous` (N,)."""
+    return c.held_choice(z, previous, net.hysteresis)
 
 
 def decision_gap(row: np.ndarray, previous: int, margin: float) -> float:
@@ -112,9 +172,10 @@ class EpisodeComparison:
 
 
 def compare_episode(
-    rec: EpisodeRecord, sim: SimEpisode, artifact: PolicyArtifact
+    rec: EpisodeRecord, sim: SimEpisode, source: PolicySource | ReferenceNet
 ) -> EpisodeComparison:
     """Compare `rec` with its pure-simulation twin `sim` and name the first divergence."""
+    net = as_reference(source)
     sim_idx = sim.indices
     sil_idx = np.asarray(rec.indices, dtype=int)
     n = min(len(sim_idx), len(sil_idx))
@@ -123,10 +184,10 @@ def compare_episode(
     agreement, gap = "exact", None
     if first is not None and first < len(sil_idx):
         s = np.asarray(rec.states[first])
-        z = logits(artifact, np.stack((s, quantise(s[None])[0])))
+        z = net.logits(np.stack((s, quantise(s[None])[0])))
         previous = c.NO_INDEX if first == 0 else int(sil_idx[first - 1])
-        true_pick, q_pick = held(artifact, z, np.full(2, previous))
-        margin = artifact.hysteresis
+        true_pick, q_pick = held(net, z, np.full(2, previous))
+        margin = net.hysteresis
         gap = decision_gap(z[0], previous, margin)
         if rec.sources[first] != "a" or (margin and set(rec.sources[:first]) - {"a"}):
             agreement = "fault"
@@ -195,7 +256,7 @@ class Agreement:
 
 
 def quantisation_cost(
-    artifact: PolicyArtifact,
+    source: PolicySource | ReferenceNet,
     ics: np.ndarray,
     steps: int | None = None,
     on_chunk: Callable[[int], object] | None = None,
@@ -203,20 +264,22 @@ def quantisation_cost(
     """Closed-loop cost of the STATE frame quantisation, without a bus: the pure simulation with
     and without quantised scheduler inputs on the same ICs, plus how often a visited state's
     decision flips. Runs in chunks (`on_chunk(n)` after each, for progress)."""
-    sched = artifact.scheduler()
+    net = as_reference(source)
+    plant, gains = net.source.plant, net.source.gains
+    sched = net.scheduler()
     quantised = QuantisedScheduler(sched)
     per: dict[str, list[np.ndarray]] = {"float": [], "frames": []}
     decisions = flips = changed = 0
     for part in chunks(len(ics)):
-        plain = c.rollout(ics[part], sched, steps, artifact.plant, artifact.gains)
-        quant = c.rollout(ics[part], quantised, steps, artifact.plant, artifact.gains)
+        plain = c.rollout(ics[part], sched, steps, plant, gains)
+        quant = c.rollout(ics[part], quantised, steps, plant, gains)
         active = plain.active_mask()
         visited = plain.states[:, :-1][active]
         before = np.concatenate(  # the index each visited state's pick is held from
             (np.full((plain.n, 1), c.NO_INDEX), plain.indices[:, :-1].astype(np.int64)), axis=1
         )[active]
         decisions += int(visited.shape[0])
-        picks = [held(artifact, logits(artifact, v), before) for v in (visited, quantise(visited))]
+        picks = [held(net, net.logits(v), before) for v in (visited, quantise(visited))]
         flips += int((picks[0] != picks[1]).sum())
         changed += int(
             (np.any(plain.indices != quant.indices, axis=1) | (plain.length != quant.length)).sum()

@@ -22,11 +22,10 @@ from pathlib import Path
 import numpy as np
 
 import csched as c
-from csched.artifact import PolicyArtifact
 from csched.cli import STDOUT
 from csched.errors import OperationError
 from csched.params import params_to_dict
-from csched.runtime import as_artifact
+from csched.runtime import PolicySource, as_source
 from csched.runtime.can import partial_path
 from csched.shutdown import Terminated, deferred_signals
 
@@ -41,7 +40,7 @@ from .report import SilReport
 from .runstate import RunState, reap_dead_runs
 
 
-def _node_config(policy: Path, art: PolicyArtifact, opts: SilOptions) -> NodeConfig:
+def _node_config(policy: Path, art: PolicySource, opts: SilOptions) -> NodeConfig:
     return NodeConfig(
         bus=opts.bus,
         policy=str(policy),
@@ -101,12 +100,12 @@ def run_sil(
     Ctrl-C or SIGTERM (as `Terminated`, see `csched.shutdown`) is recorded in the
     written report and raised after everything the run started is stopped and removed.
     """
-    art = as_artifact(policy)
+    art = as_source(policy)
     ics = c.as_states(ics)
     report = SilReport(str(policy), options, len(ics), art)
     config = _node_config(Path(policy), art, options)
     timeout = episode_timeout_s(options.firmware, art.plant.period)
-    reference = reference_episodes(art, ics, options.firmware.steps)
+    reference = reference_episodes(report.reference, ics, options.firmware.steps)
     report.cleaned = reap_dead_runs()
     run = RunState.create()
     if options.trace is not None:

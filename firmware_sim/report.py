@@ -14,12 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from csched.artifact import PolicyArtifact
 from csched.cli import write_json
-from csched.runtime import percentiles_us
+from csched.runtime import PolicySource, percentiles_us
 from csched.runtime.stats import LatencyHistogram
 
-from .compare import Agreement, EpisodeComparison, SimEpisode, compare_episode
+from .compare import Agreement, EpisodeComparison, ReferenceNet, SimEpisode, compare_episode
 from .config import SilOptions
 from .records import REJECT_KINDS, EpisodeRecord
 
@@ -78,7 +77,7 @@ class SilReport:
     policy: str
     options: SilOptions
     planned: int
-    artifact: PolicyArtifact
+    artifact: PolicySource
     episodes: list[dict[str, Any]] = field(default_factory=list)
     records: list[EpisodeRecord] = field(default_factory=list)
     fault_counts: dict[str, int] = field(default_factory=dict)
@@ -90,10 +89,14 @@ class SilReport:
     rejected: Counter[str] = field(default_factory=Counter)
     rtt: LatencyHistogram = field(default_factory=LatencyHistogram)
     agreement: Agreement = field(default_factory=Agreement)
+    reference: ReferenceNet = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.reference = ReferenceNet(self.artifact, self.options.backend)
 
     def add(self, rec: EpisodeRecord, sim: SimEpisode, faults: dict[str, int]) -> EpisodeComparison:
         """Compare one finished episode with its twin and fold it into the report."""
-        cmp = compare_episode(rec, sim, self.artifact)
+        cmp = compare_episode(rec, sim, self.reference)
         self.agreement.add(cmp, rec.failed)
         if len(self.episodes) < self.options.max_episodes:
             self.episodes.append(episode_summary(rec, cmp, self.options.keep_trajectories))

@@ -13,8 +13,10 @@ backend applies the policy's held selection and remembers its last answer; reset
 
 from .backends import (
     Backend,
+    PolicySource,
     TorchBackend,
     as_artifact,
+    as_source,
     backend_names,
     make_backend,
     register_backend,
@@ -56,10 +58,12 @@ __all__ = [
     "MissGuard",
     "MonotonicClock",
     "PlantLoop",
+    "PolicySource",
     "RealtimeOptions",
     "TickRecord",
     "TorchBackend",
     "as_artifact",
+    "as_source",
     "backend_names",
     "histogram_us",
     "inject_delay",

@@ -1,5 +1,7 @@
 """The onnxruntime backend: the exported ONNX graph (observation map included), one thread,
-sequential execution, so its latency is that of one core and does not fight the loop."""
+sequential execution, so its latency is that of one core and does not fight the loop. A bundle's
+`<prefix>_state.onnx` runs as exported (checked against the manifest); a policy file is exported
+first (the training side: the onnx package)."""
 
 from __future__ import annotations
 
@@ -9,11 +11,10 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from csched.artifact import PolicyArtifact
+from csched.bundle import Bundle
 from csched.errors import OperationError
-from csched.export import export_onnx
 
-from .backends import HeldBackend, StateLike, held_index
+from .backends import HeldBackend, PolicySource, StateLike, held_index
 
 
 def single_thread_session(model_path: str | Path) -> ort.InferenceSession:
@@ -35,8 +36,17 @@ class OnnxBackend(HeldBackend):
 
     name = "onnx"
 
-    def __init__(self, artifact: PolicyArtifact, work_dir: str | Path | None = None) -> None:
-        """Export to `work_dir/<policy>.onnx` (default: a temporary file, removed once loaded)."""
+    def __init__(self, source: PolicySource, work_dir: str | Path | None = None) -> None:
+        """The bundle's graph, or a policy file exported to `work_dir/<policy>.onnx` (default: a
+        temporary file, removed once loaded)."""
+        super().__init__(source)
+        self._state = np.zeros((1, 4), np.float32)
+        if isinstance(source, Bundle):
+            self.session = single_thread_session(source.files["onnx_state"])
+            return
+        from csched.export import export_onnx
+
+        artifact = source
         if work_dir is None:
             with tempfile.TemporaryDirectory(prefix="csched-onnx-") as tmp:
                 self.session = single_thread_session(
@@ -45,8 +55,6 @@ class OnnxBackend(HeldBackend):
         else:
             path = Path(work_dir) / f"{artifact.name}.onnx"
             self.session = single_thread_session(export_onnx(artifact, path, raw_state=True))
-        self._state = np.zeros((1, 4), np.float32)
-        super().__init__(artifact)
 
     def select(self, state: StateLike) -> int:
         self._state[0] = state

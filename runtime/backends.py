@@ -1,8 +1,10 @@
 """Policy backends: one interface, `select(state) -> controller index`, for torch, onnxruntime and C.
 
-A backend answers for ONE raw state (x, dx, theta, dtheta) at a time, as a 10 ms loop asks, and
-applies the artifact's held selection (`csched.held_choice` with `artifact.hysteresis`): it
-remembers the index it returned last and `reset()` forgets it (a new episode or run).
+A backend runs a policy source: a policy file's artifact (`.pt`, needs torch) or an export bundle
+(`csched.bundle`: the C and ONNX backends run its files, no torch, jinja2 or compiler needed).
+It answers for ONE raw state (x, dx, theta, dtheta) at a time, as a 10 ms loop asks, and
+applies the source's held selection (`csched.held_choice` with `source.hysteresis`, the one
+place the margin is read): it remembers the index it returned last and `reset()` forgets it.
 Backends are found by name in a small registry and imported lazily, so the C or ONNX machinery
 loads only when used; add one with `register_backend`.
 """
@@ -15,14 +17,30 @@ from pathlib import Path
 from typing import Any, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
-import torch
 
 import csched as c
-from csched.artifact import PolicyArtifact
+from csched.bundle import Bundle, is_bundle, load_bundle
 from csched.errors import ConfigError
+from csched.params import ControllerGains, PlantParams
+from csched.schedulers import NO_INDEX, held_choice
 
 StateLike: TypeAlias = Sequence[float] | np.ndarray
 """One raw state (x, dx, theta, dtheta): any 4-sequence of floats or a (4,) array."""
+
+
+class PolicySource(Protocol):
+    """What a backend and the loops around it read of a policy: a `PolicyArtifact` or a `Bundle`."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def action_kind(self) -> str: ...
+    @property
+    def plant(self) -> PlantParams: ...
+    @property
+    def gains(self) -> ControllerGains: ...
+    @property
+    def hysteresis(self) -> float: ...
 
 
 @runtime_checkable
@@ -42,20 +60,20 @@ class Backend(Protocol):
 
 
 class HeldBackend:
-    """The memory of a backend that holds: the artifact's margin and the index it returned last
-    (`c.NO_INDEX` at first and after `reset()`)."""
+    """The memory of a backend that holds: the source's margin and the index it returned last
+    (`NO_INDEX` at first and after `reset()`)."""
 
-    def __init__(self, artifact: PolicyArtifact) -> None:
-        self.margin = artifact.hysteresis
-        self.previous = c.NO_INDEX
+    def __init__(self, source: PolicySource) -> None:
+        self.margin = source.hysteresis
+        self.previous = NO_INDEX
 
     def reset(self) -> None:
-        self.previous = c.NO_INDEX
+        self.previous = NO_INDEX
 
 
 def held_index(logits: np.ndarray, previous: int, margin: float) -> int:
     """`csched.held_choice` for one state: logits (1, 3) and the index returned last."""
-    return int(c.held_choice(logits, np.array((previous,)), margin)[0])
+    return int(held_choice(logits, np.array((previous,)), margin)[0])
 
 
 _REGISTRY: dict[str, str] = {
@@ -66,7 +84,7 @@ _REGISTRY: dict[str, str] = {
 
 
 def register_backend(name: str, target: str) -> None:
-    """Register a backend class as "module:Class"; it is built as `Class(artifact, **options)`."""
+    """Register a backend class as "module:Class"; it is built as `Class(source, **options)`."""
     _REGISTRY[name] = target
 
 
@@ -75,27 +93,40 @@ def backend_names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def as_artifact(artifact: PolicyArtifact | str | Path) -> PolicyArtifact:
-    """An index-policy artifact, loading a path with `c.load_policy` (raises PolicyFileError)."""
-    art = artifact if isinstance(artifact, PolicyArtifact) else c.load_policy(artifact)
-    if art.action_kind != "index":
+def as_source(source: PolicySource | str | Path) -> PolicySource:
+    """An index-policy source: a bundle directory is loaded and checked with `load_bundle`, any
+    other path with `c.load_policy` (raises PolicyFileError, BundleError)."""
+    loaded: PolicySource
+    if isinstance(source, str | Path):
+        loaded = load_bundle(source) if is_bundle(source) else c.load_policy(source)
+    else:
+        loaded = source
+    if loaded.action_kind != "index":
         raise ConfigError(
-            f"{art.name}: the runtime runs index schedulers (action_kind 'index'); "
-            f"this policy outputs a {art.action_kind!r}"
+            f"{loaded.name}: the runtime runs index schedulers (action_kind 'index'); "
+            f"this policy outputs a {loaded.action_kind!r}"
         )
-    return art
+    return loaded
 
 
-def make_backend(name: str, artifact: PolicyArtifact | str | Path, **options: Any) -> Backend:
-    """Build backend `name` ("torch", "onnx", "c") for a policy artifact or policy file path.
+def as_artifact(artifact: c.PolicyArtifact | str | Path) -> c.PolicyArtifact:
+    """An index-policy artifact, loading a path with `c.load_policy` (raises PolicyFileError)."""
+    source = as_source(artifact)
+    if isinstance(source, Bundle):
+        raise ConfigError(f"{source.root}: this needs the policy file (.pt), not a bundle")
+    return source  # type: ignore[return-value]
+
+
+def make_backend(name: str, source: PolicySource | str | Path, **options: Any) -> Backend:
+    """Build backend `name` ("torch", "onnx", "c") for a policy source or its path (`as_source`).
 
     Options go to the backend (e.g. `work_dir` for the C and ONNX builds). Raises ConfigError
-    for an unknown name or a force policy, PolicyFileError for a bad file.
+    for an unknown name or a force policy, PolicyFileError for a bad file or bundle.
     """
     if name not in _REGISTRY:
         raise ConfigError(f"unknown backend {name!r}; choose from {', '.join(backend_names())}")
     module, cls = _REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)(as_artifact(artifact), **options)
+    return getattr(importlib.import_module(module), cls)(as_source(source), **options)
 
 
 class TorchBackend(HeldBackend):
@@ -107,23 +138,31 @@ class TorchBackend(HeldBackend):
 
     name = "torch"
 
-    def __init__(self, artifact: PolicyArtifact, threads: int | None = 1) -> None:
+    def __init__(self, artifact: PolicySource, threads: int | None = 1) -> None:
         """`threads` sets torch's (process-wide) intra-op thread count; None leaves it."""
+        if isinstance(artifact, Bundle):
+            raise ConfigError(
+                f"{artifact.root}: a bundle holds no torch network; run it with --backend c or "
+                "--backend onnx, or give the policy file (.pt) for torch"
+            )
+        import torch  # the training side: only this backend needs it
+
+        self.torch = torch
         if threads is not None:
             torch.set_num_threads(threads)
-        self.policy = artifact.policy.eval()
+        self.policy = artifact.policy.eval()  # type: ignore[attr-defined]
         self.layers = list(self.policy.net)
         self.plant = artifact.plant
         super().__init__(artifact)
 
     def select(self, state: StateLike) -> int:
         obs = c.observe(np.asarray(state, dtype=np.float64).reshape(1, 4), self.plant)
-        with torch.inference_mode():
-            h = torch.from_numpy(obs)
+        with self.torch.inference_mode():
+            h = self.torch.from_numpy(obs)
             for layer in self.layers:
                 h = layer.forward(h)
             if self.margin:
                 self.previous = held_index(h.numpy(), self.previous, self.margin)
             else:  # the plain argmax, as fast as before
-                self.previous = int(torch.argmax(h, dim=1))
+                self.previous = int(self.torch.argmax(h, dim=1))
             return self.previous

@@ -1,5 +1,6 @@
 """`csched-run POLICY --backend c|onnx|torch`: the scheduler closed loop in real time against the
-local plant, with the control outcome and the deadline statistics."""
+local plant, with the control outcome and the deadline statistics. POLICY is a policy file (.pt)
+or an export bundle (csched.bundle: no torch, jinja2 or compiler needed for c and onnx)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from csched.errors import ConfigError
 from csched.iofiles import atomic_write_text
 from csched.shutdown import Terminated, signals_as_exceptions
 
-from .backends import as_artifact, backend_names, make_backend
+from .backends import PolicySource, as_source, backend_names, make_backend
 from .closed_loop import ClosedLoopResult, injected_ticks, run_closed_loop
 from .deadline import HOLD
 from .loop import FixedStepLoop
@@ -36,7 +37,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Run a scheduler policy closed loop in real time against the local plant "
         "simulation and report the control outcome and every deadline.",
     )
-    p.add_argument("policy", type=Path, help="policy file (.pt) written by csched-train")
+    p.add_argument(
+        "policy",
+        type=Path,
+        help="policy file (.pt) written by csched-train, or a bundle directory (csched-export "
+        "--to bundle)",
+    )
     p.add_argument("--backend", choices=backend_names(), default="c", help="default: c")
     period = cli.finite_float(0, MAX_PERIOD_MS, low_open=True)
     p.add_argument("--period-ms", type=period, default=10.0, help="control period (default 10)")
@@ -174,7 +180,7 @@ def _main(argv: Sequence[str] | None) -> int:
         spin_s=args.spin_us / 1e6,
         realtime=RealtimeOptions(args.cpu, args.rt_priority, not args.no_gc_freeze),
     )
-    artifact = as_artifact(args.policy)
+    artifact = as_source(args.policy)
     try:
         with signals_as_exceptions():
             # without --work-dir a backend builds in its own temp dir and removes it once loaded
@@ -202,7 +208,7 @@ def _run(
     loop: FixedStepLoop,
     backend: Any,
     ics: Any,
-    artifact: c.PolicyArtifact,
+    artifact: PolicySource,
 ) -> ClosedLoopResult:
     with tqdm(
         total=loop.ticks_for(args.duration),

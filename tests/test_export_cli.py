@@ -25,7 +25,13 @@ def _files(d):
 def test_exports_all_and_prints_the_parity_table(policy_file, tmp_path, capsys):
     out = tmp_path / "out"
     assert main([str(policy_file), "--to", "all", "-o", str(out)]) == 0
-    assert _files(out) == ["csched_policy.h", "csched_policy.onnx", "csched_policy_state.onnx"]
+    assert _files(out) == [
+        "csched_policy.h",
+        "csched_policy.onnx",
+        "csched_policy_state.onnx",
+        "libcsched_policy.so",
+        "manifest.json",
+    ]  # a bundle's files: csched-run runs the directory
     text = capsys.readouterr().out
     assert "PASSED" in text and "10071 states" in text
     for backend in ("onnxruntime (obs)", "onnxruntime (state)", "C (gcc, ctypes)"):
@@ -71,6 +77,23 @@ def test_c_only_with_name_int8_and_json(policy_file, tmp_path, capsys):
     assert f"digest {loaded.digest[:16]}" in captured.err  # in the table's first line
     assert f"loaded {policy_file} (digest {loaded.digest})" in captured.err
     assert "#define SCHED8_INT8 1" in (out / "sched8.h").read_text()
+
+
+def test_int8_export_calibrates_once(policy_file, tmp_path, monkeypatch):
+    """Header, ONNX, reference, emulation and int8 study share one model: one calibration."""
+    from csched.export import weights
+
+    calls = []
+    real = weights.bias_corrected
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(weights, "bias_corrected", counted)
+    argv = [str(policy_file), "--to", "all", "--int8", "--states", "1000", "-o", str(tmp_path)]
+    assert main(argv) == 0
+    assert len(calls) == 1
 
 
 def test_no_verify_writes_without_a_table(force_policy_file, tmp_path, capsys):

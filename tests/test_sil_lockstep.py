@@ -14,7 +14,7 @@ from held_policy import held_policy
 
 import csched as c
 from csched.firmware_sim import FirmwareConfig, SilOptions, run_sil
-from csched.firmware_sim.compare import logits
+from csched.firmware_sim.compare import ReferenceNet
 from csched.firmware_sim.netns import (
     check_netns_possible,
     loopback_namespace,
@@ -90,7 +90,9 @@ def test_a_quantisation_flip_is_named_as_such(policy_file):
         a, b = (m, b) if sched(m[None])[0] == sched(a[None])[0] else (a, m)
     steps = np.array([s.scale for s in state_signals()])
     near = a + np.random.default_rng(0).uniform(-1, 1, (4000, 4)) * steps
-    robust = np.ptp(np.sort(logits(art, near), axis=1)[:, -2:], axis=1) > 3e-7  # >> float noise
+    robust = (
+        np.ptp(np.sort(ReferenceNet(art).logits(near), axis=1)[:, -2:], axis=1) > 3e-7
+    )  # >> float noise
     flips = near[robust & (sched(near) != QuantisedScheduler(sched)(near))]
     assert len(flips)
     report = run_sil(
