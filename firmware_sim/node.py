@@ -111,7 +111,16 @@ def _kill_pid(pid: int | None) -> Callable[[], None]:
     return kill
 
 
-def _serve_scheduler(config: NodeConfig) -> None:
+def serve_scheduler(
+    config: NodeConfig,
+    on_ready: Callable[[SchedulerNode], None],
+    status: tuple[float, Callable[[dict[str, Any]], None]] | None = None,
+) -> dict[str, Any]:
+    """Answer STATE frames until SIGTERM or SIGINT; returns the node's statistics.
+
+    `on_ready(node)` runs once the bus is open; `status` = (every_s, report) reports the
+    statistics so far every `every_s` seconds from a helper thread.
+    """
     node = scheduler_node(config)
     stop = threading.Event()
 
@@ -120,17 +129,29 @@ def _serve_scheduler(config: NodeConfig) -> None:
             signal.signal(sig, signal.SIG_IGN)
         stop.set()
 
+    def report_status(every_s: float, report: Callable[[dict[str, Any]], None]) -> None:
+        while not stop.wait(every_s):
+            report(node.stats.to_dict())
+
     signal.signal(signal.SIGTERM, request_stop)
     signal.signal(signal.SIGINT, request_stop)
     realtime = config.firmware.mode == "realtime"
     options = RealtimeOptions(rt_priority=config.firmware.rt_priority, gc_freeze=realtime)
     try:
         with realtime_session(options) as report:
-            _emit("ready", pid=os.getpid())
+            on_ready(node)
+            if status is not None:
+                threading.Thread(target=report_status, args=status, daemon=True).start()
             stats = node.serve(stop)
     finally:
+        stop.set()
         node.port.shutdown()
-    _emit("stats", stats=stats.to_dict() | {"realtime": report})
+    return stats.to_dict() | {"realtime": report}
+
+
+def _serve_scheduler(config: NodeConfig) -> None:
+    stats = serve_scheduler(config, lambda node: _emit("ready", pid=os.getpid()))
+    _emit("stats", stats=stats)
 
 
 def _serve_plant(config: NodeConfig) -> None:
