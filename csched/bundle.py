@@ -3,12 +3,14 @@
 `csched-export --to bundle` writes it; `csched-run`, `csched-sil` and `csched-node` run it without
 torch, jinja2 or a compiler. `load_bundle` reads the manifest, checks its fields, and checks
 every file's sha256 against it before anything uses a file, so a bundle with one byte changed
-anywhere is refused (BundleError names the file). The digests catch corruption and mixed-up
+anywhere is refused (BundleError names the file). The manifest guards itself: it must be the
+canonical text of its own content (`manifest_text`), whose sha256 it carries as `digest`. The digests catch corruption and mixed-up
 files; they are no signature: whoever can write the manifest can write the library too.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import platform
 import sys
@@ -38,6 +40,18 @@ class BundleError(PolicyFileError):
 def host_platform() -> str:
     """The platform a host library runs on, as the manifest records it (e.g. linux-x86_64)."""
     return f"{sys.platform}-{platform.machine()}"
+
+
+def _content_digest(doc: dict[str, Any]) -> str:
+    body = {k: v for k, v in doc.items() if k != "digest"}
+    return hashlib.sha256(json.dumps(body, indent=2, allow_nan=False).encode()).hexdigest()
+
+
+def manifest_text(doc: dict[str, Any]) -> str:
+    """The canonical manifest text of `doc`, its `digest` (of the rest) set: what is written,
+    and what a loaded manifest must be byte for byte."""
+    body = {k: v for k, v in doc.items() if k != "digest"}
+    return json.dumps({**body, "digest": _content_digest(body)}, indent=2, allow_nan=False) + "\n"
 
 
 def is_bundle(path: str | Path) -> bool:
@@ -91,7 +105,8 @@ def _read_manifest(root: Path) -> dict[str, Any]:
     try:
         if path.stat().st_size > MAX_MANIFEST_BYTES:
             raise _fail(root, f"{MANIFEST} is over {MAX_MANIFEST_BYTES} bytes")
-        doc = json.loads(path.read_bytes())
+        data = path.read_bytes()
+        doc = json.loads(data)
     except FileNotFoundError:
         raise BundleError(root, f"no {MANIFEST}; not a csched bundle") from None
     except OSError as exc:
@@ -106,6 +121,8 @@ def _read_manifest(root: Path) -> dict[str, Any]:
             f"format_version {show_value(doc.get('format_version'))}, this csched reads "
             f"{FORMAT_VERSION}",
         )
+    if doc.get("digest") != _content_digest(doc) or data != manifest_text(doc).encode():
+        raise _fail(root, f"{MANIFEST} does not match its own digest (changed or damaged)")
     return doc
 
 

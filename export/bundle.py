@@ -6,16 +6,22 @@ one (or, for the instant between two renames when one is replaced, none), never 
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from csched import __version__
-from csched.bundle import FORMAT_NAME, FORMAT_VERSION, MANIFEST, SYSTEM, host_platform
+from csched.bundle import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    MANIFEST,
+    SYSTEM,
+    host_platform,
+    manifest_text,
+)
 from csched.errors import ConfigError
-from csched.iofiles import atomic_write_text, sha256_file
+from csched.iofiles import atomic_write_text, json_safe, sha256_file
 from csched.params import CONTROLLERS, params_to_dict
 
 from .model import ExportModel
@@ -67,7 +73,8 @@ def manifest(
 def write_manifest(stage: Path, doc: dict[str, Any]) -> Path:
     """`stage/manifest.json`, atomically."""
     path = stage / MANIFEST
-    atomic_write_text(path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    safe = cast(dict[str, Any], json_safe(doc))  # NaN figures as null
+    atomic_write_text(path, manifest_text(safe))
     return path
 
 
