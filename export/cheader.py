@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from csched import __version__
-from csched.artifact import PolicyArtifact
 from csched.iofiles import atomic_write_text
 from csched.observation import OBS_MAP_ID, OBS_NAMES
 from csched.params import CONTROLLERS
@@ -18,6 +18,9 @@ from .cgen import DEFAULT_PREFIX, c_array, c_int, check_prefix
 from .model import ExportModel, as_model
 from .render import render
 from .weights import Dense
+
+if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
+    from csched.artifact import PolicyArtifact
 
 HEADER_FORMAT_VERSION = 2
 """Version of the generated C API; bump when a function or macro changes meaning."""

@@ -3,14 +3,18 @@ takes one `ExportModel`, so an export checks the weights once and calibrates int
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from csched.artifact import PolicyArtifact
 from csched.observation import observe
 from csched.schedulers import HeldMemory
 
 from . import weights
 from .weights import Dense, forward
+
+if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
+    from csched.artifact import PolicyArtifact
 
 
 class ExportModel:

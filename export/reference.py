@@ -13,9 +13,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
-from csched.artifact import PolicyArtifact
 from csched.observation import observe
 from csched.params import CONTROLLERS
 from csched.schedulers import held_choice
@@ -23,7 +21,9 @@ from csched.schedulers import held_choice
 from .cheader import NO_INDEX
 from .model import ExportModel, as_model
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
+    from csched.artifact import PolicyArtifact
+
     from .cpolicy import CPolicy
 
 TIE_GAP = 1e-5
@@ -77,6 +77,8 @@ class Reference:
         artifact = model.artifact
         obs = observe(states, artifact.plant)
         if outputs is None:
+            import torch  # here only: the PIL and the runtime import this module's constants
+
             with torch.no_grad():
                 outputs = artifact.policy.eval()(torch.from_numpy(obs)).numpy()
         out = np.asarray(outputs, dtype=np.float64)

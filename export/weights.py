@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
 from csched.initial import box_ics
 from csched.observation import observe
+
+if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
+    from csched.artifact import PolicyArtifact
 
 INT8_MAX = 127
 CALIBRATION_N = 20_000

@@ -130,9 +130,12 @@ class Refuse:
         if name.partition(".")[0] in {"torch", "jinja2", "onnx"}:
             raise ModuleNotFoundError(f"No module named {name!r}", name=name)
 sys.meta_path.insert(0, Refuse())
+from csched.firmware_sim.cli import main as sil
 from csched.runtime.cli import main
 for backend in ("c", "onnx"):
     assert main([sys.argv[1], "--backend", backend, "--duration", "0.5"]) == 0
+    sil_argv = ["--backend", backend, "--interface", "virtual", "--n", "1", "--no-progress"]
+    assert sil([sys.argv[1], *sil_argv]) == 0
 print(sorted(m for m in ("torch", "jinja2", "onnx") if m in sys.modules))
 assert main(["policy.pt", "--backend", "torch"]) == 2
 """

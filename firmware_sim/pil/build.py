@@ -15,8 +15,8 @@ import sys
 from dataclasses import dataclass
 from importlib import metadata, resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from csched.artifact import PolicyArtifact
 from csched.errors import OperationError
 from csched.export import DEFAULT_PREFIX, generate_c_header
 from csched.export.cortexm import ARM_CC, TARGET_FLAGS, TARGET_OPT
@@ -24,6 +24,9 @@ from csched.export.render import render
 from csched.export.tools import run_tool
 from csched.export.weights import source_sha256
 from csched.iofiles import atomic_write_text
+
+if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
+    from csched.artifact import PolicyArtifact
 
 CODEC_NAME = "csched_can"
 """The generated codec's C prefix and file stem (`csched_can.h`, `csched_can.c`)."""
