@@ -34,7 +34,18 @@ EXIT_INTERRUPTED = 130
 STDOUT = "-"
 """`--json -` writes the JSON document to standard output."""
 TRAIN_MODULES = frozenset(
-    {"torch", "stable_baselines3", "gymnasium", "cma", "ray", "tensorboard", "jinja2", "onnx"}
+    {
+        "torch",
+        "stable_baselines3",
+        "gymnasium",
+        "cma",
+        "ray",
+        "tensorboard",
+        "jinja2",
+        "onnx",
+        "onnxscript",
+        "matplotlib",
+    }
 )
 """Top-level modules that only the `csched[train]` extra installs (training and export)."""
 
