@@ -122,7 +122,7 @@ def dataclass_from_table(cls: type[T], table: object, where: str) -> T:
     back as a ConfigError prefixed with `where`.
 
         doc = read_toml(path)
-        cem = dataclass_from_table(CEMConfig, doc.get("cem", {}), f"{path} [cem]")
+        cem = dataclass_from_table(MySettings, doc.get("cem", {}), f"{path} [cem]")
     """
     return _from_table(cls, table, where, "")
 

@@ -5,6 +5,7 @@ differs), and the parsed flags turned back into dotted overrides for `resolve_co
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import re
@@ -79,7 +80,12 @@ def declared_default(algorithm: str, section: str | None, key: str) -> Any:
         return layer["budget"].get(key)
     if key in layer.get(section, {}):
         return layer[section][key]
-    return getattr(SECTIONS[section](), key)
+    return getattr(_default_section(section), key)
+
+
+@functools.cache
+def _default_section(section: str) -> Any:
+    return SECTIONS[section]()
 
 
 def default_text(targets: list[Target]) -> str:
