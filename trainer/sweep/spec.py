@@ -67,8 +67,11 @@ class TrialBudget:
 
     def table(self) -> dict[str, Any]:
         """The budget table of a training config (unset limits left out)."""
-        limits = {"seconds": self.seconds, "generations": self.generations,
-                  "timesteps": self.timesteps}  # fmt: skip
+        limits = {
+            "seconds": self.seconds,
+            "generations": self.generations,
+            "timesteps": self.timesteps,
+        }
         return {k: v for k, v in limits.items() if v is not None}
 
 
@@ -146,16 +149,19 @@ def show(value: Any) -> str:
 
 def configuration_label(values: Mapping[str, Any]) -> str:
     """'cem', 'cem es.std0=0.1' ... (the algorithm bare and first); 'base' for no values."""
-    parts = [show(v) if k == "algorithm" else f"{k}={show(v)}"
-             for k, v in values.items() if k != "seed"]  # fmt: skip
+    parts = [
+        show(v) if k == "algorithm" else f"{k}={show(v)}" for k, v in values.items() if k != "seed"
+    ]
     return " ".join(parts) or "base"
 
 
 def trial_id(values: Mapping[str, Any], config: TrainConfig) -> str:
     """'cem-seed0-1a2b3c4d': readable grid values and a digest of the whole resolved config,
     so a changed base or setting makes a new trial instead of reusing an old result."""
-    parts = [show(v) if k == "algorithm" else f"{k.rsplit('.', 1)[-1]}{show(v)}"
-             for k, v in values.items()]  # fmt: skip
+    parts = [
+        show(v) if k == "algorithm" else f"{k.rsplit('.', 1)[-1]}{show(v)}"
+        for k, v in values.items()
+    ]
     slug = re.sub(r"[^A-Za-z0-9._-]+", "_", "-".join(parts))[:80].strip("-_.") or "trial"
     digest = hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()
     return f"{slug}-{digest[:8]}"
@@ -208,13 +214,17 @@ def _check_keys(layer: Mapping[str, Any], where: str) -> None:
             allowed = list(section_specs(SECTIONS[key]))
             unknown = sorted(set(value) - set(allowed))
             if unknown:
-                raise ConfigError(f"{where}: unknown setting {key}.{unknown[0]}; [{key}] takes "
-                                  + ", ".join(allowed))  # fmt: skip
+                raise ConfigError(
+                    f"{where}: unknown setting {key}.{unknown[0]}; [{key}] takes "
+                    + ", ".join(allowed)
+                )
         elif key in SECTIONS:
             raise ConfigError(f"{where}: {key} must be a table of [{key}] settings")
         elif key not in TOP:
-            raise ConfigError(f"{where}: unknown setting {key!r}; the top level takes "
-                              f"{', '.join(TOP)} and the tables {', '.join(SECTIONS)}")  # fmt: skip
+            raise ConfigError(
+                f"{where}: unknown setting {key!r}; the top level takes "
+                f"{', '.join(TOP)} and the tables {', '.join(SECTIONS)}"
+            )
 
 
 def _merged(layers: list[Mapping[str, Any]]) -> dict[str, Any]:
@@ -232,8 +242,9 @@ def _merged(layers: list[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def resolve_trial(sweep: SweepFile, base: Mapping[str, Any], values: Mapping[str, Any],
-                  where: str) -> TrainConfig:  # fmt: skip
+def resolve_trial(
+    sweep: SweepFile, base: Mapping[str, Any], values: Mapping[str, Any], where: str
+) -> TrainConfig:
     """The resolved config of one grid point (see the module docstring for the layers)."""
     point = nested(values)
     algorithm = point.get("algorithm", sweep.settings.get("algorithm", base.get("algorithm")))
@@ -289,8 +300,11 @@ def read_sweep(path: str | Path) -> Sweep:
 
 def _check_hyperparams(trials: list[Trial], path: Path) -> None:
     """SB3 constructor arguments checked before any trial starts (not minutes into the sweep)."""
-    sb3 = {(t.config.algorithm, json.dumps(t.config.sb3.hyperparams, sort_keys=True)): t
-           for t in trials if FAMILY[t.config.algorithm] == "sb3"}  # fmt: skip
+    sb3 = {
+        (t.config.algorithm, json.dumps(t.config.sb3.hyperparams, sort_keys=True)): t
+        for t in trials
+        if FAMILY[t.config.algorithm] == "sb3"
+    }
     if not sb3:
         return
     from ..sb3 import check_hyperparams
