@@ -125,14 +125,10 @@ def resolve_config(
 
 def _build(d: Mapping[str, Any], source: str) -> TrainConfig:
     top = {k: TOP[k].check(d[k], f"{source}: {k}") for k in TOP if k in d}
-    sections: dict[str, Any] = {}
-    for name, cls in SECTIONS.items():
-        specs = section_specs(cls)
-        values = {k: specs[k].check(v, f"{source}: {name}.{k}") for k, v in d.get(name, {}).items()}
-        try:
-            sections[name] = cls(**values)
-        except TrainingConfigError as exc:  # a rule across the section's fields
-            raise TrainingConfigError(f"{source}: {exc}".replace(cls.__name__, name)) from None
+    sections: dict[str, Any] = {
+        name: cls.from_values(d.get(name, {}), f"{source}: {name}")
+        for name, cls in SECTIONS.items()
+    }
     config = TrainConfig(**top, **sections)
     _check_consistency(config, source)
     return config

@@ -10,7 +10,7 @@ import math
 import re
 from collections.abc import Callable, Container, Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, Self
 
 from csched.cli import finite_float, int_in
 from csched.limits import MAX_HIDDEN_LAYERS
@@ -132,6 +132,16 @@ class Settings:
 
     def check_fields(self, where: str) -> None:
         """Rules across this section's fields (each value alone is checked already)."""
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any], where: str) -> Self:
+        """The section built from config values, every error naming `where` (e.g. 'FILE: es')."""
+        specs = section_specs(cls)
+        checked = {k: specs[k].check(v, f"{where}.{k}") for k, v in values.items()}
+        try:
+            return cls(**checked)
+        except TrainingConfigError as exc:  # a rule across the section's fields
+            raise TrainingConfigError(str(exc).replace(cls.__name__, where)) from None
 
 
 def section_specs(cls: type) -> dict[str, Spec]:

@@ -33,7 +33,7 @@ from ..budget import parse_duration
 from ..config import resolve_config
 from ..errors import TrainingConfigError
 from ..recorded_config import config_layer_from_file
-from ..sections import ALGORITHMS, FAMILY, PRESETS, SECTIONS, TOP, TrainConfig
+from ..sections import ALGORITHMS, FAMILY, PRESETS, SECTIONS, TOP, BudgetSettings, TrainConfig
 from ..settings import flatten, section_specs
 
 MAX_TRIALS = 10_000
@@ -61,9 +61,14 @@ class TrialBudget:
     timesteps: int | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "seconds", _seconds("budget.seconds", self.seconds))
-        _positive("budget.generations", self.generations)
-        _positive("budget.timesteps", self.timesteps)
+        """Checked against the training budget's declaration (`BudgetSettings`)."""
+        limits = {
+            "seconds": self.seconds,
+            "generations": self.generations,
+            "timesteps": self.timesteps,
+        }
+        checked = BudgetSettings.from_values(limits, "budget")
+        object.__setattr__(self, "seconds", checked.seconds)
 
     def table(self) -> dict[str, Any]:
         """The budget table of a training config (unset limits left out)."""
