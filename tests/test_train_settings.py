@@ -226,3 +226,24 @@ def test_a_time_stopped_es_run_says_the_generation_under_way_finished(tmp_path, 
     reason = json.loads(doc.read_text())["stop_reasons"]["seconds"]
     assert ">= 0.001 s; limits are checked between generations" in reason
     assert "stopped by seconds (" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--seed", str(2**63)], "--seed: must be an integer >= 0 and <= 9223372036854775807"),
+        (["--popsize", "100000000"], "--popsize: must be an integer >= 2 and <= 10000"),
+        (["--workers", "100000"], "--workers: must be an integer >= 1 and <= 1024"),
+        (["--hidden", ",".join(["16"] * 9)], "--hidden: must be 1 to 8 comma-separated"),
+        (
+            ["--hidden", "5000"],
+            "--hidden: must be 1 to 8 comma-separated layer widths of 1 .. 4096",
+        ),
+        (["--validation-ics", "1000000000"], "--validation-ics: must be an integer >= 0 and <="),
+    ],
+)
+def test_an_unbounded_flag_is_refused_by_the_parser(flags, message, tmp_path, capsys):
+    out = tmp_path / "x.pt"
+    assert main(["cem", "--generations", "1", *flags, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and not out.exists()

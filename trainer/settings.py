@@ -42,11 +42,11 @@ class Spec:
         """The argparse `type` of this setting's flag (refuses NaN, inf and out-of-range)."""
         high = None if self.high is None else float(self.high)
         if self.kind == "int":
-            return int_in(_int_or_none(self.low), _int_or_none(high))
+            return int_in(_int_or_none(self.low), _int_or_none(self.high))  # exact for seeds
         if self.kind == "float":
             return finite_float(self.low, high, low_open=self.low_open)
         if self.kind == "ints":
-            return lambda text: parse_widths(text, int(self.high or math.inf))
+            return lambda text: parse_widths(text, math.inf if high is None else high)
         if self.kind == "seconds":
             return parse_duration_flag
         return str
