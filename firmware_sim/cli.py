@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 import csched as c
 from csched import cli
-from csched.bundle import Bundle
+from csched.bundle import Bundle, is_bundle
 from csched.errors import ConfigError
 from csched.runtime import as_source, backend_names, resolve_fallback
 from csched.runtime.can import (
@@ -66,8 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--backend",
         choices=(*backend_names(), PIL_BACKEND),
-        default="torch",
-        help="default: torch; pil: the exported C in firmware on an emulated Cortex-M4F",
+        help="default: torch for a policy file, c for a bundle; pil: the exported C in "
+        "firmware on an emulated Cortex-M4F",
     )
     p.add_argument(
         "--interface",
@@ -297,6 +297,8 @@ def _main(argv: Sequence[str] | None) -> int:
         return _cleanup()
     if args.policy is None:
         raise ConfigError("give a POLICY file (or --cleanup)")
+    if args.backend is None:
+        args.backend = "c" if is_bundle(args.policy) else "torch"
     json_out = cli.check_json_option(args.json)
     if args.quantisation:
         return _quantisation(args, json_out)
