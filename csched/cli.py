@@ -25,8 +25,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
-from .errors import ConfigError, CschedError
-from .iofiles import atomic_write_text, json_safe
+from .errors import ConfigError, CschedError, DiskFullError
+from .iofiles import (
+    atomic_write_text,
+    check_regular_target,
+    flush_stdout,
+    full_disk_path,
+    is_disk_full,
+    json_safe,
+)
 from .shutdown import Terminated, signals_as_exceptions, stopped_by
 
 EXIT_USAGE = 2
@@ -40,12 +47,14 @@ def run_cli(
 ) -> int:
     """Run `main(argv)` with SIGTERM/SIGHUP raising `Terminated` (every `finally` runs).
 
-    A CschedError prints `prog: error: message` and returns 2; Ctrl-C prints `prog: interrupted`
-    and returns 130; SIGTERM prints `prog: terminated` and returns 143 (128 + signal).
+    A CschedError, or a write that found the disk full (stdout included), prints
+    `prog: error: message` and returns 2; Ctrl-C prints `prog: interrupted` and returns 130; SIGTERM prints `prog: terminated` and returns 143 (128 + signal).
     """
     try:
         with signals_as_exceptions():
-            return main(argv)
+            status = main(argv)
+            flush_stdout()  # `> /dev/full` fails here, while an error can still be one line
+            return status
     except CschedError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -57,7 +66,10 @@ def run_cli(
         return exc.exit_status
     except BrokenPipeError:
         return 0
-    except Exception:
+    except Exception as exc:
+        if isinstance(exc, OSError) and is_disk_full(exc):  # a DiskFullError was caught above
+            print(f"{prog}: error: {DiskFullError(full_disk_path(exc))}", file=sys.stderr)
+            return EXIT_USAGE
         signum = stopped_by()  # a C extension may have re-wrapped the signal's exception
         if signum is None:
             raise
@@ -166,12 +178,13 @@ def int_in(low: int | None = None, high: int | None = None) -> Callable[[str], i
 def output_file(path: str | Path, flag: str) -> Path:
     """Check, before any work, that `path` can be written as a file; returns it as a Path.
 
-    Refused: an existing directory, a parent that is a file, a directory that cannot be created
+    Refused: an existing directory, a device node or FIFO, a parent that is a file, a directory that cannot be created
     or is not writable. The file itself is written later, atomically.
     """
     target = Path(path)
     if target.is_dir():
         raise ConfigError(f"{flag} {target}: is a directory; give a file name")
+    check_regular_target(target, f"{flag} {target}")
     parent = target.parent if str(target.parent) else Path(".")
     _writable_dir(parent, f"{flag} {target}")
     return target

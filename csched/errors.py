@@ -28,5 +28,16 @@ class OperationError(CschedError):
     """Something failed while running (a build, a bus, a subprocess)."""
 
 
+class DiskFullError(OperationError):
+    """A write failed because the file system is full (ENOSPC) or the user's quota is spent."""
+
+    def __init__(self, path: object) -> None:
+        self.path = str(path)
+        super().__init__(
+            f"{self.path}: the disk is full (no space left on device); free some space or "
+            "write somewhere else"
+        )
+
+
 class DeadlineError(OperationError):
     """A timing budget was exceeded where that is fatal (not where a fallback applies)."""

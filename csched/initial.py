@@ -106,6 +106,12 @@ def load_ics(path: str | Path, plant: PlantParams = DEFAULT_PLANT) -> np.ndarray
                     f"{path}: missing column(s) {', '.join(missing)}; "
                     f"the header must be {','.join(IC_COLUMNS)}"
                 )
+            repeated = sorted({c for c in header if c and header.count(c) > 1})
+            if repeated:  # which of two `x` columns is the state? refuse rather than guess
+                raise InputError(
+                    f"{path}: column(s) {', '.join(repeated)} appear more than once in the "
+                    "header; keep one of each"
+                )
             columns = [header.index(c) for c in IC_COLUMNS]
             plain = header == list(IC_COLUMNS)  # the usual file: convert the row as it is
             for row in reader:

@@ -7,9 +7,10 @@ scheduler's per-episode CSV is written as it finishes, the JSON and plots at the
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from collections.abc import Sequence
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager, nullcontext, suppress
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -18,6 +19,7 @@ import numpy as np
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
+from csched.iofiles import is_disk_full
 from csched.shutdown import signal_of
 
 from . import scenarios
@@ -178,6 +180,9 @@ class Run:
         self.clean: list[EvalResult] | None = [] if self.scenario else None
         self.results: list[EvalResult] = []
         self.table: TextIO = cli.text_output(self.json)
+        self.written: list[Path] = []
+        """The files and directories this run wrote: removed again when the disk fills up."""
+        self.made_out = self.out is not None and not self.out.exists()
         if self.out is not None:
             try:
                 self.out.mkdir(parents=True, exist_ok=True)
@@ -199,8 +204,11 @@ class Run:
                 **kw,
                 **self.perturb,
             )
+        if writer is not None:
+            self.written.append(writer.directory)
         if self.out is not None:
-            write_episodes_csv(result, episodes_csv_path(self.out, result.scheduler))
+            self.written.append(episodes_csv_path(self.out, result.scheduler))
+            write_episodes_csv(result, self.written[-1])
         self.results.append(result)
 
     def title(self) -> str:
@@ -233,6 +241,8 @@ class Run:
             self.results, max_episodes=self.args.json_episodes, episodes_dir=self.out, **meta
         )
         cli.write_json(self.json, doc)
+        if isinstance(self.json, Path):
+            self.written.append(self.json)
 
     def plots(self) -> None:
         """The reference trajectory and ICs-by-outcome per scheduler, one cost histogram for all."""
@@ -243,9 +253,23 @@ class Run:
         for r, entry in zip(self.results, self.loaded, strict=True):
             stem = file_stem(r.scheduler)
             ref = reference_trajectory(entry)
-            plots.plot_reference(r.scheduler, ref, self.out / f"reference_{stem}.png")
-            plots.plot_ics(r, self.out / f"ics_{stem}.png")
-        plots.plot_costs(self.results, self.out / "costs.png")
+            self.written.append(
+                plots.plot_reference(r.scheduler, ref, self.out / f"reference_{stem}.png")
+            )
+            self.written.append(plots.plot_ics(r, self.out / f"ics_{stem}.png"))
+        self.written.append(plots.plot_costs(self.results, self.out / "costs.png"))
+
+    def discard(self) -> None:
+        """Remove what this run wrote (and --out if it made it): after a full disk, an output
+        set with files missing would pass for a whole one."""
+        for path in self.written:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+        if self.made_out and self.out is not None:
+            with suppress(OSError):
+                self.out.rmdir()
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -263,9 +287,16 @@ def _main(argv: Sequence[str] | None) -> int:
     except BaseException as exc:  # Ctrl-C or SIGTERM (or Ray's re-wrap of either)
         if run.results and signal_of(exc) is not None:  # keep what is done: table and JSON
             run.report()
+        elif is_disk_full(exc):
+            run.discard()
         raise
-    run.report()
-    run.plots()
+    try:
+        run.report()
+        run.plots()
+    except BaseException as exc:
+        if is_disk_full(exc):
+            run.discard()
+        raise
     written = [str(p) for p in (run.json, run.out) if p is not None and p != cli.STDOUT]
     if written:
         print(f"wrote {', '.join(written)}", file=sys.stderr)

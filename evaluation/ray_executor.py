@@ -14,11 +14,13 @@ import argparse
 import logging
 import math
 import os
+import shutil
 import socket
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -27,6 +29,7 @@ import numpy as np
 import csched as c
 from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST
+from csched.scratch import make_scratch_dir, remove_orphans
 from csched.shutdown import keeping_termination_handlers
 
 from .benchmark import (
@@ -51,6 +54,8 @@ OBJECT_STORE_BYTES = 512 * 1024 * 1024
 """Object store of a local instance: policies, IC blocks and results are a few MB; Ray's default
 (30 % of RAM) would reserve 7 GB of /dev/shm on a shared 24 GB machine."""
 TASKS_PER_CPU = 4
+RAY_SCRATCH = "csched-ray-"
+"""The prefix of a local instance's session directory in the temp dir (`csched.scratch`)."""
 """IC blocks per cluster CPU, so a slow block (the oracle on hard ICs) does not idle the rest."""
 
 
@@ -70,11 +75,16 @@ class RaySession:
     owned: bool
     address: str | None
     cpus: float
+    temp_dir: Path | None = None
+    """A local instance's session files (Ray's default: /tmp/ray), removed by `close`."""
 
     def close(self) -> None:
         if self.owned:
             ray_module().shutdown()
             self.owned = False
+        if self.temp_dir is not None:
+            shutil.rmtree(self.temp_dir, ignore_errors=True)
+            self.temp_dir = None
 
 
 def connect(address: str | None = None, num_cpus: int | None = None) -> RaySession:
@@ -95,8 +105,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
     if address is not None:
-        where = f"--address {address}" if given else f"RAY_ADDRESS={address}"
-        _check_reachable(where, address, target)
+        where = check_address(given)
         ray = ray_module()
         try:
             with keeping_termination_handlers():
@@ -105,16 +114,23 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
             raise ConfigError(f"{where}: cannot join the Ray cluster ({exc})") from exc
         return RaySession(True, address, _cluster_cpus(ray))
     ray = ray_module()
-    with keeping_termination_handlers():
-        ray.init(
-            num_cpus=num_cpus or os.cpu_count() or 1,
-            include_dashboard=False,
-            _node_ip_address=LOOPBACK,
-            object_store_memory=OBJECT_STORE_BYTES,
-            _system_config={"task_oom_retries": 0},  # an out-of-memory trial fails, once
-            **quiet,
-        )
-    session = RaySession(True, None, _cluster_cpus(ray))
+    remove_orphans(RAY_SCRATCH)  # the session files of a killed run's local instance
+    temp_dir = make_scratch_dir(RAY_SCRATCH)
+    try:
+        with keeping_termination_handlers():
+            ray.init(
+                num_cpus=num_cpus or os.cpu_count() or 1,
+                include_dashboard=False,
+                _node_ip_address=LOOPBACK,
+                _temp_dir=str(temp_dir),
+                object_store_memory=OBJECT_STORE_BYTES,
+                _system_config={"task_oom_retries": 0},  # an out-of-memory trial fails, once
+                **quiet,
+            )
+    except BaseException:
+        shutil.rmtree(temp_dir, ignore_errors=True)
+        raise
+    session = RaySession(True, None, _cluster_cpus(ray), temp_dir)
     node_ip = ray.util.get_node_ip_address()
     if node_ip != LOOPBACK:
         session.close()
@@ -131,9 +147,22 @@ def _host_port(address: str) -> tuple[str, int] | None:
     return (host.strip("[]"), int(port)) if sep and host and port.isdigit() else None
 
 
+def check_address(given: str | None = None) -> str:
+    """Refuse, in a few seconds and before any work, a Ray address (`given`, else RAY_ADDRESS)
+    that is not HOST:PORT or where no Ray head answers (`ray.init` would retry for minutes);
+    'auto' (the head started on this machine) is left to Ray. Returns how the address was
+    given, for messages ('' when there is none: a local instance)."""
+    address = given or os.environ.get("RAY_ADDRESS") or None
+    if address is None:
+        return ""
+    where = f"--address {address}" if given else f"RAY_ADDRESS={address}"
+    _check_reachable(where, address, _host_port(address))
+    return where
+
+
 def _check_reachable(where: str, address: str, target: tuple[str, int] | None) -> None:
-    """Refuse, in a few seconds, an address where no Ray head answers (`ray.init` would retry
-    for minutes). 'auto' (the head started on this machine) is left to Ray."""
+    """Raise ConfigError unless a Ray head accepts a connection at `target` within
+    REACH_TIMEOUT_S ('auto' is left to Ray)."""
     if address == "auto":
         return
     if target is None:

@@ -20,7 +20,8 @@ from typing import IO
 import numpy as np
 
 import csched as c
-from csched.errors import ConfigError, OperationError
+from csched.errors import ConfigError, DiskFullError, OperationError
+from csched.iofiles import is_disk_full
 
 
 def field_layout(n: int, steps: int) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -54,18 +55,26 @@ class TrajectoryWriter:
             os.chmod(self._tmp, 0o755)  # mkdtemp's 0700 would hide the results from others
         except OSError as exc:
             raise ConfigError(f"cannot write to {parent}: {exc.strerror}") from exc
-        np.save(self._tmp / "ics.npy", np.asarray(ics, dtype=np.float64))
         self._layout = field_layout(self.n, steps)
         self._files: dict[str, IO[bytes]] = {}
-        for name, (shape, dtype) in self._layout.items():
-            fh = (self._tmp / f"{name}.npy").open("wb")
-            self._files[name] = fh
-            header = {
-                "descr": np.lib.format.dtype_to_descr(dtype),
-                "fortran_order": False,
-                "shape": shape,
-            }
-            np.lib.format.write_array_header_2_0(fh, header)
+        try:
+            np.save(self._tmp / "ics.npy", np.asarray(ics, dtype=np.float64))
+            for name, (shape, dtype) in self._layout.items():
+                fh = (self._tmp / f"{name}.npy").open("wb")
+                self._files[name] = fh
+                header = {
+                    "descr": np.lib.format.dtype_to_descr(dtype),
+                    "fortran_order": False,
+                    "shape": shape,
+                }
+                np.lib.format.write_array_header_2_0(fh, header)
+        except OSError as exc:
+            for opened in self._files.values():
+                opened.close()
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            if is_disk_full(exc):
+                raise DiskFullError(self.directory) from None
+            raise OperationError(f"{self.directory}: cannot write ({exc.strerror})") from exc
 
     def write(self, start: int, traj: c.Trajectory) -> None:
         """Append the episodes of one chunk (rows must arrive in order)."""
@@ -78,6 +87,9 @@ class TrajectoryWriter:
                 data = np.ascontiguousarray(getattr(traj, name), dtype=dtype)
                 self._files[name].write(data.data)
         except OSError as exc:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            if is_disk_full(exc):
+                raise DiskFullError(self.directory) from None
             raise OperationError(f"{self.directory}: cannot write ({exc.strerror})") from exc
         self.rows += traj.n
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from csched.errors import OperationError
+from csched.errors import ConfigError, OperationError
 from csched.shutdown import deferred_signals
 
 CACHE_ENV = "CSCHED_EXPORT_CACHE"
@@ -44,9 +44,15 @@ _FIX = "set CSCHED_EXPORT_CACHE to a directory only you can write, or pass --no-
 
 
 def default_cache_dir() -> Path:
-    """`$CSCHED_EXPORT_CACHE`, else `$XDG_CACHE_HOME/csched/export`, else `~/.cache/csched/export`."""
+    """`$CSCHED_EXPORT_CACHE` (absolute, else ConfigError), else `$XDG_CACHE_HOME/csched/export`,
+    else `~/.cache/csched/export`."""
     override = os.environ.get(CACHE_ENV)
     if override:
+        if not os.path.isabs(override):  # it would name a different directory in each cwd
+            raise ConfigError(
+                f"{CACHE_ENV}={override!r} is a relative path; set it to an absolute one "
+                f"(e.g. {CACHE_ENV}=$PWD/{override})"
+            )
         return Path(override)
     xdg = os.environ.get("XDG_CACHE_HOME", "")
     base = Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache"  # XDG: relative = unset
@@ -65,38 +71,38 @@ def _others_may_write(st: os.stat_result) -> bool:
     return bool(st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
 
 
-def check_private_dir(directory: Path) -> None:
+def check_private_dir(directory: Path, what: str = "compile cache", fix: str = _FIX) -> None:
     """Raise OperationError unless `directory` (resolved) is yours, and it and every directory
     above it can be written by nobody else (root may own the ones above; sticky ones may be
-    world-writable)."""
+    world-writable). `what` names the directory in the message, `fix` says what to do."""
     uid = os.geteuid()
     real = directory.resolve(strict=True)
     st = real.stat()
     if not stat.S_ISDIR(st.st_mode):
-        raise OperationError(f"compile cache {real} is not a directory; {_FIX}")
+        raise OperationError(f"{what} {real} is not a directory; {fix}")
     if st.st_uid != uid:
         raise OperationError(
-            f"compile cache {real} belongs to uid {st.st_uid}, not to you (uid {uid}); {_FIX}"
+            f"{what} {real} belongs to uid {st.st_uid}, not to you (uid {uid}); {fix}"
         )
     if _others_may_write(st):
         raise OperationError(
-            f"compile cache {real} can be written by group or others (mode "
-            f"{stat.S_IMODE(st.st_mode):04o}): chmod 700 {real}, or {_FIX}"
+            f"{what} {real} can be written by group or others (mode "
+            f"{stat.S_IMODE(st.st_mode):04o}): chmod 700 {real}, or {fix}"
         )
     for parent in real.parents:
         pst = parent.stat()
         if pst.st_uid not in (0, uid):
             raise OperationError(
-                f"compile cache {real}: {parent} above it belongs to uid {pst.st_uid}; {_FIX}"
+                f"{what} {real}: {parent} above it belongs to uid {pst.st_uid}; {fix}"
             )
         if _others_may_write(pst) and not pst.st_mode & stat.S_ISVTX:
             raise OperationError(
-                f"compile cache {real}: {parent} above it can be written by others "
-                f"(mode {stat.S_IMODE(pst.st_mode):04o}) and is not sticky; {_FIX}"
+                f"{what} {real}: {parent} above it can be written by others "
+                f"(mode {stat.S_IMODE(pst.st_mode):04o}) and is not sticky; {fix}"
             )
 
 
-def _private_file(path: Path) -> bool:
+def private_file(path: Path) -> bool:
     """A regular file (not a link) of yours that nobody else may write."""
     try:
         st = path.lstat()
@@ -162,7 +168,7 @@ class CompileCache:
     def lookup(self, prefix: str, key: str, source_sha256: str) -> Path | None:
         """The verified library for `key`, or None (a missing, foreign or altered entry)."""
         entry = self.entry(prefix, key)
-        if not (_private_file(entry.library) and _private_file(entry.record)):
+        if not (private_file(entry.library) and private_file(entry.record)):
             return None
         try:
             record = json.loads(entry.record.read_text())
@@ -213,7 +219,7 @@ class CompileCache:
         return entry.library
 
     def entries(self) -> list[Entry]:
-        return [Entry(p) for p in self.root.glob("lib*.so") if _private_file(p)]
+        return [Entry(p) for p in self.root.glob("lib*.so") if private_file(p)]
 
     def evict(self, keep: Entry | None = None) -> None:
         """Drop the least recently used entries until the cache fits; remove stale build dirs."""

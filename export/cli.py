@@ -10,13 +10,15 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from csched import cli
 from csched.artifact import load_policy
+from csched.errors import ConfigError
 
 from .cheader import DEFAULT_PREFIX
-from .pipeline import FORMATS, export_policy
+from .pipeline import FORMATS, export_policy, remove_leftovers
 from .states import N_STATES
 
 PROG = "csched-export"
@@ -31,7 +33,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Export a csched policy as a single-file C99 library and/or ONNX, and prove "
         "that torch, onnxruntime, the compiled C and a Cortex-M4F (QEMU) agree.",
     )
-    p.add_argument("policy", help="a csched policy file (policy.pt)")
+    p.add_argument("policy", nargs="?", help="a csched policy file (policy.pt)")
+    p.add_argument(
+        "--cleanup",
+        action="store_true",
+        help="remove what a killed export left (staging dir in -o, build and QEMU dirs) and exit",
+    )
     p.add_argument("--to", choices=FORMATS, default="all", help="what to write (default: all)")
     p.add_argument(
         "-o", "--out-dir", metavar="DIR", default=".", help="output directory (default: .)"
@@ -61,9 +68,24 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _cleanup(out_dir: Path) -> int:
+    removed = remove_leftovers(out_dir)
+    for path in removed:
+        print(f"removed {path}")
+    if not removed:
+        print("nothing to clean up: no killed export left anything behind")
+    return 0
+
+
 def _main(argv: Sequence[str] | None) -> int:
     args = _parser().parse_args(argv)
     out_dir = cli.output_dir(args.out_dir, "-o")
+    if args.cleanup:
+        if args.policy is not None:
+            raise ConfigError("--cleanup takes no policy")
+        return _cleanup(out_dir)
+    if args.policy is None:
+        raise ConfigError("give a POLICY file (or --cleanup)")
     json_target = cli.check_json_option(args.json)
     artifact = load_policy(args.policy)
     result = export_policy(

@@ -12,13 +12,13 @@ from __future__ import annotations
 import re
 import shutil
 import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from csched.errors import OperationError
+from csched.scratch import scratch_dir
 
 from .cgen import c_array, c_float_or_special, check_prefix
 from .cheader import DEFAULT_PREFIX
@@ -36,6 +36,8 @@ TARGET_FLAGS = [*CPU_FLAGS, "-std=c99", "-ffunction-sections", "-fdata-sections"
 CALIBRATION_LOOPS = 200_000
 """The calibration loop runs 2 instructions (subs, bne) per pass."""
 SIZE_ENTRIES = ("step_held", "step")
+RUN_SCRATCH, SIZE_SCRATCH = "csched-m4-", "csched-m4-size-"
+"""The prefixes of the QEMU run's and the size build's scratch directories (`csched.scratch`)."""
 """What the size unit can call: step_held (what a firmware calls, the default) or step."""
 
 
@@ -84,8 +86,8 @@ def target_size(
     p = check_prefix(prefix)
     if entry not in SIZE_ENTRIES:
         raise OperationError(f"entry must be one of {', '.join(SIZE_ENTRIES)}, got {entry!r}")
-    with tempfile.TemporaryDirectory(prefix="csched-m4-size-") as tmp:
-        return _size_in(Path(header), p, Path(tmp), opt, entry)
+    with scratch_dir(SIZE_SCRATCH) as tmp:
+        return _size_in(Path(header), p, tmp, opt, entry)
 
 
 def _size_in(header: Path, p: str, work: Path, opt: str, entry: str) -> TargetSize:
@@ -132,8 +134,7 @@ def run_on_target(
     is_force = f"#define {p.upper()}_IS_FORCE_POLICY 1" in header.read_text()
     s32 = np.asarray(states, dtype=np.float32)
     probes = nonfinite_states()
-    with tempfile.TemporaryDirectory(prefix="csched-m4-", dir=work_dir) as tmp:
-        work = Path(tmp)
+    with scratch_dir(RUN_SCRATCH, work_dir) as work:
         shutil.copy(header, work / f"{p}.h")
         (work / "link.ld").write_text(render("m4_link.ld.j2"))
         (work / "startup.c").write_text(render("m4_startup.c.j2"))

@@ -10,20 +10,21 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-from contextlib import ExitStack
+from contextlib import ExitStack, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
 from csched.artifact import PolicyArtifact
-from csched.errors import ConfigError
-from csched.shutdown import deferred_signals
+from csched.errors import ConfigError, DiskFullError
+from csched.iofiles import check_regular_target
+from csched.scratch import remove_orphans, scratch_dir
 
 from .cbuild import build_shared
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX, write_c_header
-from .cortexm import missing_tools, target_size
+from .cortexm import RUN_SCRATCH, SIZE_SCRATCH, missing_tools, target_size
 from .cpolicy import CPolicy
 from .onnx_export import export_onnx
 from .reports import VerifySummary
@@ -33,6 +34,17 @@ from .verify import verify
 FORMATS = ("c", "onnx", "all")
 STAGE_PREFIX = ".csched-export-"
 """The staging directory inside the output directory (removed however the export ends)."""
+BUILD_SCRATCH = "csched-build-"
+"""The private build directory of `--no-cache`, in the temp dir."""
+
+
+def remove_leftovers(out_dir: str | Path) -> list[Path]:
+    """Remove what a killed export left (its process gone): staging directories in `out_dir`,
+    build and QEMU directories in the temp dir. Returns what was removed."""
+    removed = remove_orphans(STAGE_PREFIX, out_dir)
+    for prefix in (BUILD_SCRATCH, RUN_SCRATCH, SIZE_SCRATCH):
+        removed += remove_orphans(prefix)
+    return removed
 
 
 @dataclass
@@ -60,6 +72,11 @@ def _writable_dir(out_dir: Path) -> None:
         ) from exc
 
 
+def _remove_if_empty(directory: Path) -> None:
+    with suppress(OSError):
+        directory.rmdir()
+
+
 def export_policy(
     artifact: PolicyArtifact,
     out_dir: str | Path,
@@ -83,70 +100,77 @@ def export_policy(
         raise ConfigError("--int8 quantises the C header; use --to c or --to all")
     p = check_prefix(prefix)
     out = Path(out_dir)
-    _writable_dir(out)
     want_c, want_onnx = to in ("c", "all"), to in ("onnx", "all")
+    names = [f"{p}.h"] * want_c + [f"{p}.onnx", f"{p}_state.onnx"] * want_onnx
+    for name in names:  # a device node or FIFO there would be replaced by the move
+        check_regular_target(out / name)
+    created = not out.exists()
+    _writable_dir(out)
+    remove_leftovers(out)
     stages = 1 + want_onnx + (3 if run_verify else 0)
-    with ExitStack() as stack:
-        bar = stack.enter_context(
-            tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
-        )
-        with deferred_signals():  # each directory is the stack's to remove before a signal lands
-            stage = Path(
-                stack.enter_context(tempfile.TemporaryDirectory(prefix=STAGE_PREFIX, dir=out))
+    try:
+        with ExitStack() as stack:
+            if created:  # runs last: a failed export leaves no empty directory of its own making
+                stack.callback(_remove_if_empty, out)
+            bar = stack.enter_context(
+                tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
             )
-            build_dir = None
-            if not cache:
-                build_dir = stack.enter_context(tempfile.TemporaryDirectory(prefix="csched-build-"))
-        shipped: list[Path] = []
-        bar.set_description("C header")
-        float_header = write_c_header(artifact, stage / "float", p)
-        header = write_c_header(artifact, stage, p, int8=int8) if int8 else None
-        if want_c:
-            shipped.append(header or float_header)
-        bar.update()
-        onnx_paths = []
-        if want_onnx:
-            bar.set_description("ONNX")
-            onnx_paths = [
-                export_onnx(artifact, stage / f"{p}.onnx"),
-                export_onnx(artifact, stage / f"{p}_state.onnx", raw_state=True),
-            ]
-            shipped += onnx_paths
+            stage = stack.enter_context(scratch_dir(STAGE_PREFIX, out))
+            build_dir = None if cache else stack.enter_context(scratch_dir(BUILD_SCRATCH))
+            shipped: list[Path] = []
+            bar.set_description("C header")
+            float_header = write_c_header(artifact, stage / "float", p)
+            header = write_c_header(artifact, stage, p, int8=int8) if int8 else None
+            if want_c:
+                shipped.append(header or float_header)
             bar.update()
-        summary = None
-        if run_verify:
-            bar.set_description("compile C")
-            c_float = CPolicy(build_shared(float_header, p, build_dir), p) if want_c else None
-            c_int8 = CPolicy(build_shared(header, p, build_dir), p) if header else None
-            bar.update()
-            bar.set_description("parity + Cortex-M4F" if target else "parity")
-            tools = missing_tools()
-            run_target = target and want_c and not tools
-            summary = verify(
-                artifact,
-                c_float,
-                onnx_paths,
-                n_states,
-                int8_c_policy=c_int8,
-                target_header=(header or float_header) if run_target else None,
-                target_prefix=p,
-            )
-            if run_target and header is not None and summary.int8 is not None:
-                summary.int8.flash_bytes = {
-                    "float": target_size(float_header, p).flash,
-                    "int8": target_size(header, p).flash,
-                }
-            if target and want_c and tools:
-                summary.notes.append(
-                    f"Cortex-M4F run skipped: needs {', '.join(tools)} "
-                    "(apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
+            onnx_paths = []
+            if want_onnx:
+                bar.set_description("ONNX")
+                onnx_paths = [
+                    export_onnx(artifact, stage / f"{p}.onnx"),
+                    export_onnx(artifact, stage / f"{p}_state.onnx", raw_state=True),
+                ]
+                shipped += onnx_paths
+                bar.update()
+            summary = None
+            if run_verify:
+                bar.set_description("compile C")
+                c_float = CPolicy(build_shared(float_header, p, build_dir), p) if want_c else None
+                c_int8 = CPolicy(build_shared(header, p, build_dir), p) if header else None
+                bar.update()
+                bar.set_description("parity + Cortex-M4F" if target else "parity")
+                tools = missing_tools()
+                run_target = target and want_c and not tools
+                summary = verify(
+                    artifact,
+                    c_float,
+                    onnx_paths,
+                    n_states,
+                    int8_c_policy=c_int8,
+                    target_header=(header or float_header) if run_target else None,
+                    target_prefix=p,
                 )
-            bar.update(2)
-        if summary is not None and not summary.passed:
-            return ExportResult([], summary)
-        files = []
-        for path in shipped:
-            final = out / path.name
-            os.replace(path, final)
-            files.append(final)
+                if run_target and header is not None and summary.int8 is not None:
+                    summary.int8.flash_bytes = {
+                        "float": target_size(float_header, p).flash,
+                        "int8": target_size(header, p).flash,
+                    }
+                if target and want_c and tools:
+                    summary.notes.append(
+                        f"Cortex-M4F run skipped: needs {', '.join(tools)} "
+                        "(apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
+                    )
+                bar.update(2)
+            if summary is not None and not summary.passed:
+                return ExportResult([], summary)
+            files = []
+            for path in shipped:
+                final = out / path.name
+                os.replace(path, final)
+                files.append(final)
+    except DiskFullError as exc:  # name the output directory, not the staging path inside it
+        if Path(exc.path).is_relative_to(out):
+            raise DiskFullError(out) from None
+        raise
     return ExportResult(files, summary)

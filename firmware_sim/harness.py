@@ -25,6 +25,7 @@ import csched as c
 from csched.artifact import PolicyArtifact
 from csched.cli import STDOUT
 from csched.errors import OperationError
+from csched.iofiles import is_disk_full
 from csched.params import params_to_dict
 from csched.runtime import as_artifact
 from csched.runtime.can import partial_path
@@ -120,14 +121,14 @@ def run_sil(
         else _in_process(report, config, ics)
     )
     json_file = None if str(options.json_out) == STDOUT else options.json_out
-    written = time.monotonic()
+    written, interim = time.monotonic(), False
     try:
         with closing(episodes):
             for (record, faults), sim in zip(episodes, reference, strict=False):
                 comparison = report.add(record, sim, faults)
                 if json_file is not None and time.monotonic() - written >= options.write_interval_s:
                     report.write(json_file)
-                    written = time.monotonic()
+                    written, interim = time.monotonic(), True
                 if on_episode is not None:
                     on_episode(record, comparison)
     except OperationError as exc:
@@ -137,7 +138,17 @@ def run_sil(
         raise
     finally:
         with deferred_signals():
-            if options.json_out is not None:
-                report.write(options.json_out)
-            run.remove()
+            partial = None if options.trace is None else partial_path(options.trace)
+            if partial is not None and partial.exists():  # a complete one was moved onto its name
+                partial.unlink()
+                report.trace_lost = True
+            try:
+                if options.json_out is not None:
+                    report.write(options.json_out)
+            except BaseException as exc:
+                if interim and json_file is not None and is_disk_full(exc):
+                    json_file.unlink(missing_ok=True)  # the interim report says `error: null`
+                raise
+            finally:
+                run.remove()
     return report

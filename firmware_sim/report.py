@@ -85,6 +85,8 @@ class SilReport:
     scheduler: dict[str, Any] = field(default_factory=dict)
     scheduler_exit: int | None = None
     error: str | None = None
+    trace_lost: bool = False
+    """The bus trace could not be completed (its partial file was removed): none is reported."""
     cleaned: list[str] = field(default_factory=list)
     totals: Counter[str] = field(default_factory=Counter)
     rejected: Counter[str] = field(default_factory=Counter)
@@ -139,7 +141,7 @@ class SilReport:
             "mode": opts.firmware.mode,
             "faults": opts.faults,
             "steps": opts.firmware.steps,
-            "trace": None if opts.trace is None else str(opts.trace),
+            "trace": None if opts.trace is None or self.trace_lost else str(opts.trace),
             "complete": self.complete,
             "error": self.error,
             "planned": self.planned,

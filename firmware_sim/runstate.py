@@ -26,6 +26,7 @@ from typing import Any
 
 from csched.errors import ConfigError
 from csched.iofiles import atomic_write_text
+from csched.scratch import alive, start_time
 
 NAMESPACE_PREFIX = "csched-sil-"
 TEMP_PREFIX = "csched-sil-"
@@ -51,25 +52,6 @@ def state_dir() -> Path:
             "you alone; remove it and run again"
         )
     return base
-
-
-def start_time(pid: int) -> int | None:
-    """The kernel's start time of process `pid` (clock ticks since boot), None if it is gone.
-
-    A pid can be reused; pid and start time together name one process.
-    """
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    fields = text[text.rindex(")") + 2 :].split()
-    return int(fields[19])  # field 22 of stat(5); fields[0] is field 3
-
-
-def alive(pid: int, started: int | None) -> bool:
-    """True when process `pid` runs and is the one that started at `started`."""
-    now = start_time(pid)
-    return now is not None and (started is None or now == started)
 
 
 @dataclass

@@ -155,7 +155,7 @@ def test_a_cache_others_can_write_is_refused(tmp_path, monkeypatch, capsys, poli
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "compile cache" in err[0] and "--no-cache" in err[0]
-    assert sorted(p.name for p in out.iterdir()) == []
+    assert not out.exists()  # the export made it, and removes it when nothing was written
     before = sorted(shared.iterdir())
     assert main([*args, "--no-cache"]) == 0
     assert sorted(shared.iterdir()) == before and (out / "csched_policy.h").exists()

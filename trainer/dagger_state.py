@@ -30,6 +30,9 @@ STATE_VERSION = 1
 MAX_STATE_BYTES = 1024 * MiB
 """A sample is 32 bytes (5 float32 observations, an int64 label, a float32 weight): the
 default 32 iterations label about 286,000 samples, 9.2 MB."""
+MAX_ITERATIONS = 1_000_000
+"""The iterations a state may record: DAgger iterations and CEM fine-tune generations take a
+second or more each, so a million is weeks of training; a larger count is a damaged file."""
 ADVICE = "; delete it to resume from the policy's weights alone"
 FIELDS = (
     "format", "version", "policy_sha256", "iteration", "elapsed_s", "network", "adam_step",
@@ -106,7 +109,7 @@ def read_state(
     n = len(obs)
     best = ck.metadata_or_none(doc["best"], "best")
     return DAggerState(
-        iteration=ck.integer(doc["iteration"], "iteration", 1),
+        iteration=ck.integer(doc["iteration"], "iteration", 1, MAX_ITERATIONS),
         elapsed_s=ck.number(doc["elapsed_s"], "elapsed_s"),
         network=ck.tensors(doc["network"], "network", shapes),
         adam_step=ck.integer(doc["adam_step"], "adam_step", 1),

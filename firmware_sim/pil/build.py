@@ -4,12 +4,16 @@ The build directory gets the firmware's C sources (package data, `firmware/`), t
 `csched_policy.h` (`csched-export --to c`), the frame codec `csched_can.c/h` generated from the
 shipped DBC by cantools' C generator, and csched's Cortex-M4F start-up code and linker script
 (`csched.export` templates); it is compiled with the flags the export's target check uses.
-A build directory reused with the same inputs (policy, sources, DBC, tools) keeps its image.
+A build directory reused with the same inputs (policy, sources, DBC, tools) keeps its image,
+but only when the directory is the user's own and private (`csched.export.cache.check_private_dir`,
+else refused) and the image is a private regular file whose sha256 matches the one recorded
+when it was built (else rebuilt): QEMU runs the image with host file access (semihosting).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import shutil
 import sys
 from dataclasses import dataclass
@@ -19,6 +23,7 @@ from pathlib import Path
 from csched.artifact import PolicyArtifact
 from csched.errors import OperationError
 from csched.export import DEFAULT_PREFIX, generate_c_header
+from csched.export.cache import check_private_dir, private_file, sha256_file
 from csched.export.cortexm import ARM_CC, TARGET_FLAGS, TARGET_OPT
 from csched.export.render import render
 from csched.export.tools import run_tool
@@ -30,6 +35,7 @@ CODEC_NAME = "csched_can"
 TOOL_TIMEOUT_S = 300.0
 """One build step at most (a loaded machine compiles slowly)."""
 WARNINGS = ("-Wall", "-Wextra", "-Werror")
+_WORK_FIX = "give --work-dir a directory only you can write (mode 0700), or leave it out"
 
 
 @dataclass(frozen=True)
@@ -80,7 +86,11 @@ def build_firmware(artifact: PolicyArtifact, out_dir: str | Path) -> Firmware:
     Raises OperationError when a tool is missing or a step fails.
     """
     work = Path(out_dir)
-    work.mkdir(parents=True, exist_ok=True)
+    try:
+        work.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OperationError(f"PIL work dir {work}: {exc.strerror}; {_WORK_FIX}") from exc
+    check_private_dir(work, "PIL work dir", _WORK_FIX)
     if shutil.which(ARM_CC) is None:
         raise OperationError(
             f"needs {ARM_CC} (apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)"
@@ -98,12 +108,28 @@ def build_firmware(artifact: PolicyArtifact, out_dir: str | Path) -> Firmware:
     cmd += ["-o", elf.name, "-lm"]
     key = _build_key(files, cmd, work)
     built = Firmware(elf, work / f"{DEFAULT_PREFIX}.h", source_sha256(artifact))
-    if elf.is_file() and stamp.is_file() and stamp.read_text() == key:
+    if _built_from(elf, stamp) == key:
         return built
     stamp.unlink(missing_ok=True)
     for name, text in files.items():
         (work / name).write_text(text)
     generate_codec(work)
     run_tool(cmd, work, "cross-compiling the PIL firmware", TOOL_TIMEOUT_S)
-    atomic_write_text(stamp, key)
+    elf.chmod(0o700)  # a group-writable image (umask 002) would never count as private
+    atomic_write_text(stamp, json.dumps({"key": key, "elf_sha256": sha256_file(elf)}) + "\n")
     return built
+
+
+def _built_from(elf: Path, stamp: Path) -> str | None:
+    """The build key `stamp` records for `elf`, when both are private regular files of yours and
+    the image's sha256 is the recorded one; None otherwise (the image is rebuilt)."""
+    if not (private_file(elf) and private_file(stamp)):
+        return None
+    try:
+        record = json.loads(stamp.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("elf_sha256") != sha256_file(elf):
+        return None
+    key = record.get("key")
+    return key if isinstance(key, str) else None

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from csched import cli
 from csched.errors import ConfigError
 from csched.iofiles import atomic_write_bytes
+from csched.scratch import remove_orphans
 from csched.shutdown import signal_of
 
 from .results import (
@@ -34,6 +35,7 @@ from .results import (
     write_results,
 )
 from .spec import Sweep, Trial, read_sweep
+from .trial import SCRATCH
 
 if TYPE_CHECKING:
     from csched.evaluation.ray_executor import RaySession
@@ -41,6 +43,8 @@ if TYPE_CHECKING:
 PROG = "csched-sweep"
 EXIT_TRIAL_FAILED = 1
 PLOT = "failures.png"
+ORPHAN_WAIT_S = 10.0
+"""How long the workers of killed trials get to die before their directories are removed."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -71,9 +75,11 @@ class SweepRun:
         self.sweep, self.out = sweep, out
         self.rows: dict[str, dict[str, Any]] = {}
         for trial in sweep.trials:
-            row = finished_row(out, trial)
+            row, stale = finished_row(out, trial)
             if row is not None:
                 self.rows[trial.id] = row
+            elif stale is not None:
+                print(f"{PROG}: trial {trial.id} runs again: {stale}", file=sys.stderr)
         self.kept = len(self.rows)
         self.started: set[str] = set()
         self.unfinished = RUNNING
@@ -174,6 +180,10 @@ def _main(argv: Sequence[str] | None) -> int:
             stopped_by = _execute(run, args, session)
         finally:
             session.close()
+            # a trial Ray killed (timeout, Ctrl-C, SIGTERM) ran no `finally`: its worker is gone
+            # now, or about to be, on this machine; a remote node's next trial cleans up there
+            killed = stopped_by is not None or counts(run.ordered())["failed"]
+            remove_orphans(SCRATCH, wait_s=ORPHAN_WAIT_S if killed else 0.0)
     if stopped_by is not None:
         run.meta["interrupted"] = True
         run.meta["stopped_by"] = signal.Signals(stopped_by).name

@@ -6,15 +6,19 @@ and the table printed at the end."""
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import shutil
+import stat
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from csched.artifact import load_policy_file
+from csched.errors import ConfigError, CschedError
 from csched.iofiles import atomic_write_bytes, atomic_write_text, json_safe
 from csched.metrics import mean_ci95
 
@@ -32,7 +36,30 @@ CSV_FIELDS = ("trial", "configuration", "status", "failures", "episodes", "fail_
 
 
 def trial_dir(out: Path, trial: Trial) -> Path:
-    return out / TRIALS / trial.id
+    """DIR/trials/<id>; ConfigError when it or DIR/trials is a symbolic link (writing through it
+    would put the trial's files outside DIR)."""
+    directory = out / TRIALS / trial.id
+    for path in (directory.parent, directory):
+        if path.is_symlink():
+            raise ConfigError(
+                f"{path} is a symbolic link; csched-sweep writes only inside --out: remove the "
+                "link (its target is left alone) and run again"
+            )
+    return directory
+
+
+def _doc_digest(doc: Mapping[str, Any]) -> str:
+    """sha256 of a result.json document without its own `digest` (keys sorted)."""
+    body = {k: v for k, v in doc.items() if k != "digest"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _regular_file(path: Path) -> bool:
+    """A regular file, not a link to one."""
+    try:
+        return stat.S_ISREG(path.lstat().st_mode)
+    except OSError:
+        return False
 
 
 def trial_row(trial: Trial, outcome: Mapping[str, Any]) -> dict[str, Any]:
@@ -77,26 +104,43 @@ def record_trial(out: Path, trial: Trial, outcome: Mapping[str, Any]) -> dict[st
         if directory.resolve() in target.parents:  # a file name never leaves the trial directory
             atomic_write_bytes(target, data)
     row = trial_row(trial, outcome)
-    doc = {**row, "config": trial.config.to_dict()}
-    atomic_write_text(directory / RESULT, json.dumps(json_safe(doc), indent=2) + "\n")
+    doc: dict[str, Any] = json_safe({**row, "config": trial.config.to_dict()})  # type: ignore[assignment]
+    if _regular_file(directory / POLICY):
+        art = load_policy_file(directory / POLICY)
+        doc["policy_sha256"], doc["policy_digest"] = art.sha256, art.digest
+    doc["digest"] = _doc_digest(doc)
+    atomic_write_text(directory / RESULT, json.dumps(doc, indent=2) + "\n")
     return row
 
 
-def finished_row(out: Path, trial: Trial) -> dict[str, Any] | None:
-    """The row of a trial finished by an earlier run (result.json says ok and its policy is
-    there), or None: it has to run (again)."""
+def finished_row(out: Path, trial: Trial) -> tuple[dict[str, Any] | None, str | None]:
+    """The row of a trial an earlier run finished, and None; or None and why it has to run
+    again (None too when it never finished).
+
+    Kept only when result.json says ok and matches its own digest, and the policy is a regular
+    file in the trial directory whose sha256 and content digest are the ones result.json
+    recorded, and that loads (`csched.artifact.load_policy_file`)."""
     directory = trial_dir(out, trial)
     try:
         doc = json.loads((directory / RESULT).read_text())
     except (OSError, ValueError):
-        return None
+        return None, None
     if not isinstance(doc, dict) or doc.get("trial") != trial.id or doc.get("status") != OK:
-        return None
-    if not (directory / POLICY).is_file():
-        return None
+        return None, None
+    if doc.get("digest") != _doc_digest(doc):
+        return None, f"{directory / RESULT} was edited (its digest does not match)"
+    policy = directory / POLICY
+    if not _regular_file(policy):
+        return None, f"{policy} is missing or not a regular file"
+    try:
+        art = load_policy_file(policy)
+    except CschedError as exc:
+        return None, str(exc)
+    if (art.sha256, art.digest) != (doc.get("policy_sha256"), doc.get("policy_digest")):
+        return None, f"{policy} is not the policy {RESULT} recorded (digest differs)"
     row = {k: doc.get(k) for k in trial_row(trial, {"status": OK})}
     row["reused"] = True
-    return row
+    return row, None
 
 
 def placeholder_row(trial: Trial, status: str) -> dict[str, Any]:

@@ -12,12 +12,13 @@ import json
 import os
 import socket
 import sys
-import tempfile
 import time
 import traceback
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from csched.scratch import remove_orphans, scratch_dir
 
 CONFIG = "config.toml"
 POLICY = "policy.pt"
@@ -25,6 +26,8 @@ SUMMARY = "summary.json"
 LOG = "trial.log"
 TRAIN_ARGS = ["--config", CONFIG, "--out", POLICY, "--no-progress", "--json", SUMMARY]
 """The trial's command line: `csched-train` + these, run in the trial directory."""
+SCRATCH = "csched-trial-"
+"""The prefix of a trial's private directory in the node's temp dir (`csched.scratch`)."""
 MAX_FILE_BYTES = 64 * 1024 * 1024
 """A trial file larger than this is not shipped to the driver (trial.log names it)."""
 
@@ -76,8 +79,8 @@ def run_trial(trial_id: str, config_toml: str) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     error: str | None = None
-    with tempfile.TemporaryDirectory(prefix=f"csched-trial-{trial_id}-") as tmp:
-        work = Path(tmp)
+    remove_orphans(SCRATCH)  # of trials whose worker was killed (a timeout, a cancelled sweep)
+    with scratch_dir(SCRATCH) as work:
         (work / CONFIG).write_text(config_toml)
         with _output_to(work / LOG), contextlib.chdir(work):
             print(f"$ csched-train {' '.join(TRAIN_ARGS)}", flush=True)
