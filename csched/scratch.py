@@ -73,7 +73,7 @@ def scratch_dir(prefix: str, directory: str | Path | None = None) -> Iterator[Pa
             shutil.rmtree(path, ignore_errors=True)
 
 
-def _owners(prefix: str, directory: Path) -> Iterator[tuple[Path, int, int]]:
+def scratch_dirs(prefix: str, directory: Path) -> Iterator[tuple[Path, int, int]]:
     """The scratch directories of `prefix` in `directory` that are this user's, with the pid
     and start time that made each."""
     pattern = re.compile(re.escape(prefix) + r"([0-9a-z]+)\.([0-9a-z]+)-")
@@ -105,7 +105,7 @@ def remove_orphans(
     removed: list[Path] = []
     while True:
         living = 0
-        for path, pid, started in _owners(prefix, where):
+        for path, pid, started in scratch_dirs(prefix, where):
             if alive(pid, started or None):  # in use (this process's own never counts as waiting)
                 living += pid != os.getpid()
                 continue

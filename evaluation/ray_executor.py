@@ -15,7 +15,6 @@ import logging
 import math
 import os
 import shutil
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -29,6 +28,7 @@ import numpy as np
 import csched as c
 from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST
+from csched.ray_address import LOCAL_NAMES, LOOPBACK, check_address, host_port
 from csched.scratch import make_scratch_dir, remove_orphans
 from csched.shutdown import keeping_termination_handlers
 
@@ -46,10 +46,6 @@ from .benchmark import (
 from .loading import LoadedScheduler
 
 EXECUTORS = ("local", "ray")
-LOOPBACK = "127.0.0.1"
-LOCAL_NAMES = (LOOPBACK, "localhost", "::1")
-REACH_TIMEOUT_S = 5.0
-"""How long a --address may take to accept a connection before it is refused."""
 OBJECT_STORE_BYTES = 512 * 1024 * 1024
 """Object store of a local instance: policies, IC blocks and results are a few MB; Ray's default
 (30 % of RAM) would reserve 7 GB of /dev/shm on a shared 24 GB machine."""
@@ -97,7 +93,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
     address = address or os.environ.get("RAY_ADDRESS") or None
     if "ray" in sys.modules and ray_module().is_initialized():
         return RaySession(False, address, _cluster_cpus(ray_module()))
-    target = None if address is None else _host_port(address)
+    target = None if address is None else host_port(address)
     if address is None or (target is not None and target[0] in LOCAL_NAMES):
         # Ray's local-only mode: the node's address is 127.0.0.1 and every server binds to it
         # (without it Ray rewrites 127.0.0.1, even in --address, to the machine's own address).
@@ -139,43 +135,6 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
             "csched's Ray helpers before ray, or start a head on loopback and pass --address"
         )
     return session
-
-
-def _host_port(address: str) -> tuple[str, int] | None:
-    """('10.0.0.1', 6379) from 'HOST:PORT' or 'ray://HOST:PORT'; None for anything else."""
-    host, sep, port = address.split("://", 1)[-1].rpartition(":")
-    return (host.strip("[]"), int(port)) if sep and host and port.isdigit() else None
-
-
-def check_address(given: str | None = None) -> str:
-    """Refuse, in a few seconds and before any work, a Ray address (`given`, else RAY_ADDRESS)
-    that is not HOST:PORT or where no Ray head answers (`ray.init` would retry for minutes);
-    'auto' (the head started on this machine) is left to Ray. Returns how the address was
-    given, for messages ('' when there is none: a local instance)."""
-    address = given or os.environ.get("RAY_ADDRESS") or None
-    if address is None:
-        return ""
-    where = f"--address {address}" if given else f"RAY_ADDRESS={address}"
-    _check_reachable(where, address, _host_port(address))
-    return where
-
-
-def _check_reachable(where: str, address: str, target: tuple[str, int] | None) -> None:
-    """Raise ConfigError unless a Ray head accepts a connection at `target` within
-    REACH_TIMEOUT_S ('auto' is left to Ray)."""
-    if address == "auto":
-        return
-    if target is None:
-        raise ConfigError(f"{where}: give the Ray head as HOST:PORT, e.g. 10.0.0.1:6379")
-    try:
-        with socket.create_connection(target, timeout=REACH_TIMEOUT_S):
-            pass
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise ConfigError(
-            f"{where}: no Ray head answers there ({reason}); start one with `ray start --head` "
-            "or check the address"
-        ) from None
 
 
 def _cluster_cpus(ray: ModuleType) -> float:

@@ -64,6 +64,7 @@ def test_columns_in_any_order_extra_columns_crlf_and_bom(tmp_path):
             r"bad.csv:2: a line of more than 4096",
         ),
         ("," * 70 + "\n", "71 columns is over the limit of 64"),
+        ("x,dx,theta,dtheta,x\n0,0,0,0,1.9\n", r"bad.csv: column\(s\) x appear more than once"),
     ],
 )
 def test_bad_ic_files_are_clear_errors(tmp_path, text, match):

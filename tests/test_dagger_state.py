@@ -128,8 +128,22 @@ def _rewrite(path, **fields) -> None:
         (lambda p: _rewrite(p, weights=-torch.ones(80)), "negative loss weight"),
         (lambda p: _rewrite(p, rng="{}"), "not a PCG64 generator state"),
         (lambda p: _rewrite(p, batch_rng=torch.zeros(4, dtype=torch.uint8)), "not a torch gen"),
+        (
+            lambda p: _rewrite(p, iteration=10**15),
+            "iteration: must be an integer from 1 to 1000000",
+        ),
     ],
-    ids=["truncated", "foreign", "other-run", "label", "weights", "negative", "rng", "torch-rng"],
+    ids=[
+        "truncated",
+        "foreign",
+        "other-run",
+        "label",
+        "weights",
+        "negative",
+        "rng",
+        "torch-rng",
+        "iteration",
+    ],
 )
 def test_a_damaged_or_mismatched_state_is_refused_naming_the_field(saved, change, message):
     path, config = saved

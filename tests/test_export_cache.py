@@ -69,6 +69,20 @@ def test_location_follows_the_environment(tmp_path, monkeypatch):
     assert default_cache_dir() == tmp_path / "mine"
 
 
+def test_a_relative_cache_path_is_refused_in_one_line(tmp_path, monkeypatch, capsys, policy_file):
+    """It would name another directory in every working directory (and the linker runs in a
+    build directory of its own): refused before anything is made."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv(CACHE_ENV, "rel-cache")
+    out = tmp_path / "out"
+    assert main([str(policy_file), "--to", "c", "-o", str(out), "--no-target"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        f"csched-export: error: {CACHE_ENV}='rel-cache' is a relative path; set it to an absolute"
+    ), err
+    assert not (tmp_path / "rel-cache").exists() and not out.exists()
+
+
 def test_cache_is_private_reused_and_keyed_by_source_compiler_and_flags(tmp_path, cache):
     old = os.umask(0)  # even a permissive umask gives a private directory and files
     try:

@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -18,13 +19,15 @@ from waiting import wait_for
 
 import csched as c
 from csched.evaluation.cli import main as eval_main
-from csched.evaluation.ray_executor import connect, ray_module
+from csched.evaluation.ray_executor import RAY_SCRATCH, connect, ray_module
+from csched.scratch import scratch_dirs
 from csched.trainer.budget import Budget
 from csched.trainer.cem import CEM, CEMConfig
 from csched.trainer.config import resolve_config
 from csched.trainer.factory import make_trainer
 from csched.trainer.population import PopulationEvaluator, get_flat
 from csched.trainer.sweep.cli import main as sweep_main
+from csched.trainer.sweep.trial import SCRATCH
 
 pytestmark = pytest.mark.slow
 MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -112,6 +115,23 @@ def test_the_local_instance_listens_on_loopback_only(ray_address):
     assert addresses and addresses <= LOOPBACK_HEX, addresses
 
 
+def test_the_local_instance_keeps_its_files_in_a_scratch_dir_and_runs_no_ui(ray_address):
+    """Ray starts its API-server process (dashboard.py) and a dashboard agent unconditionally;
+    with include_dashboard=False the server serves no UI and loads only the usage-statistics
+    module, which RAY_USAGE_STATS_ENABLED=0 silences. The session files live in a scratch dir
+    of this process (`csched.scratch`), not /tmp/ray, and go with the session."""
+    mine = [path for path, owner, _ in scratch_dirs(RAY_SCRATCH, Path(tempfile.gettempdir()))
+            if owner == os.getpid()]  # fmt: skip
+    assert len(mine) == 1 and any(mine[0].glob("session_*")), mine
+    commands = [_cmdline(p) for p in _descendants(os.getpid())]
+    servers = [cmd for cmd in commands if "ray/dashboard/dashboard.py" in cmd]
+    assert servers, commands
+    for cmd in servers:
+        assert "--disable-frontend" in cmd and "--modules-to-load=UsageStatsHead" in cmd, cmd
+        assert f"--temp-dir={mine[0]}" in cmd and "--host=127.0.0.1" in cmd, cmd
+    assert os.environ["RAY_USAGE_STATS_ENABLED"] == "0"
+
+
 def _read(out: Path) -> dict:
     return json.loads((out / "results.json").read_text())
 
@@ -173,17 +193,25 @@ def _running_trial(prefix: str, proc: subprocess.Popen, timeout_s: float) -> int
     return wait_for(started, timeout_s, f"a running trial {prefix}", poll_s=0.5)[0]
 
 
-def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -> None:
-    """SIGKILL the Ray worker running the trial whose id starts with `prefix`."""
+def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -> int:
+    """SIGKILL the Ray worker running the trial whose id starts with `prefix`; its pid."""
     pid = _running_trial(prefix, proc, deadline_s)
     time.sleep(2.0)  # let it get going: a kill in training, not at start-up
     os.kill(pid, signal.SIGKILL)
+    return pid
 
 
-def _long_sweep(tmp_path: Path, ray_address: str) -> tuple[subprocess.Popen, Path]:
-    """A `csched-sweep` driver of the LONG sweep joining the module's instance, and its --out."""
+def _trial_dirs_of(pid: int) -> list[Path]:
+    """The trial directories worker `pid` made in the temp dir (none once the sweep is over)."""
+    where = Path(tempfile.gettempdir())
+    return [path for path, owner, _ in scratch_dirs(SCRATCH, where) if owner == pid]
+
+
+def _long_sweep(tmp_path: Path, ray_address: str, head: str = "") -> tuple[subprocess.Popen, Path]:
+    """A `csched-sweep` driver of the LONG sweep (after `head`, top-level keys) joining the
+    module's instance, and its --out."""
     sweep = tmp_path / "long.toml"
-    sweep.write_text(LONG)
+    sweep.write_text(head + LONG)
     out = tmp_path / "out"
     script = Path(sys.executable).with_name("csched-sweep")
     cmd = [str(script), str(sweep), "--out", str(out), "--address", ray_address, "--no-progress"]
@@ -193,7 +221,7 @@ def _long_sweep(tmp_path: Path, ray_address: str) -> tuple[subprocess.Popen, Pat
 def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, ray_address):
     proc, out = _long_sweep(tmp_path, ray_address)
     try:
-        _kill_trial_worker("cem-", proc, deadline_s=300)
+        worker = _kill_trial_worker("cem-", proc, deadline_s=300)
         stdout, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -207,6 +235,22 @@ def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, r
     assert f"failed: {row['trial']}: killed: " in stdout and "Traceback" not in stderr
     recorded = json.loads((out / "trials" / row["trial"] / "result.json").read_text())
     assert recorded["status"] == "failed"  # recorded, and run again by the next run
+    assert _trial_dirs_of(worker) == []  # the driver removed what the killed worker left
+
+
+def test_a_trial_past_its_timeout_leaves_no_directory(tmp_path, ray_address):
+    proc, out = _long_sweep(tmp_path, ray_address, head='timeout = "90s"\n')
+    try:
+        worker = _running_trial("cem-", proc, 300)
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, stderr
+    (row,) = _read(out)["trials"]
+    assert row["error"] == "killed: ran past the timeout of 90 s", row
+    assert _trial_dirs_of(worker) == []
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
@@ -215,7 +259,7 @@ def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray
     cancelled, the results are written with it as interrupted, and the exit status is 128 + sig."""
     proc, out = _long_sweep(tmp_path, ray_address)
     try:
-        _running_trial("cem-", proc, 300)
+        worker = _running_trial("cem-", proc, 300)
         os.kill(proc.pid, sig)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -234,6 +278,7 @@ def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray
     assert doc["interrupted"] is True and doc["stopped_by"] == signal.Signals(sig).name
     assert [r["status"] for r in doc["trials"]] == ["interrupted"]
     wait_for(lambda: not _trial_workers("cem-"), 60, "the cancelled trial's worker to end")
+    assert _trial_dirs_of(worker) == []  # removed by the driver on its way out
 
 
 def _generation() -> tuple[np.ndarray, np.ndarray, dict]:

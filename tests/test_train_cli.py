@@ -8,6 +8,7 @@ import csv
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -210,6 +211,29 @@ def test_output_paths_are_checked_before_anything_heavy_is_imported(tmp_path):
                              timeout=120)  # fmt: skip
         assert res.stdout.split() == ["2", "False"], res.stderr
         assert res.stderr.count("\n") == 1 and "--out" in res.stderr
+
+
+@pytest.mark.parametrize("address", ["closed", "garbage"])
+def test_executor_ray_checks_ray_address_before_any_work(tmp_path, address):
+    """A dead or malformed RAY_ADDRESS is one line and exit 2 before torch (or Ray) is imported,
+    as fast as the command starts; loopback only."""
+    if address == "closed":
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            address = f"127.0.0.1:{s.getsockname()[1]}"
+    out = tmp_path / "p.pt"
+    code = (
+        "import sys; from csched.trainer.cli import main; "
+        f"rc = main(['cem', '--executor', 'ray', '--workers', '2', '--out', {str(out)!r}]); "
+        "print(rc, 'torch' in sys.modules, 'ray' in sys.modules)"
+    )
+    env = {**os.environ, "RAY_ADDRESS": address}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=120)  # fmt: skip
+    assert res.stdout.split() == ["2", "False", "False"], res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"csched-train: error: RAY_ADDRESS={address}: ")
+    assert not out.exists()
 
 
 def test_resume_continues_counts(tmp_path, capsys):

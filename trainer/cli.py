@@ -90,7 +90,7 @@ def _main(argv: Sequence[str] | None) -> int:
     out = cli.output_file(args.out, "--out")
     log_dir = cli.output_dir(args.log_dir, "--log-dir") if args.log_dir else out.parent
     if config.family == "es" and config.es.executor == "ray":  # before torch builds anything
-        from csched.evaluation.ray_executor import check_address
+        from csched.ray_address import check_address
 
         check_address()
     b = config.budget
