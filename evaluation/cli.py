@@ -19,7 +19,7 @@ import numpy as np
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
-from csched.iofiles import is_disk_full
+from csched.iofiles import check_regular_target, is_disk_full
 from csched.shutdown import signal_of
 
 from . import scenarios
@@ -160,6 +160,15 @@ def _trajectory_writer(
     return TrajectoryWriter(directory, ics, c.DEFAULT_PLANT.episode_steps)
 
 
+COSTS_PNG = "costs.png"
+
+
+def _plot_paths(out: Path, scheduler: str) -> tuple[Path, Path]:
+    """Where the reference-episode and ICs-by-outcome plots of `scheduler` go under --out."""
+    stem = file_stem(scheduler)
+    return out / f"reference_{stem}.png", out / f"ics_{stem}.png"
+
+
 class Run:
     """One `csched-eval` invocation: checked outputs, the schedulers, and what is done so far."""
 
@@ -175,6 +184,8 @@ class Run:
         self.progress = not args.quiet
         oracle = {"replan": args.oracle_replan, "holds": args.oracle_holds}
         self.loaded = load_schedulers(args.schedulers, {**oracle, "progress": self.progress})
+        for path in self._out_files():  # refused now, not after the benchmark ran
+            check_regular_target(path)
         n = len(self.ics)
         self.perturb = self.scenario.perturbation(n, args.scenario_seed) if self.scenario else {}
         self.clean: list[EvalResult] | None = [] if self.scenario else None
@@ -188,6 +199,15 @@ class Run:
                 self.out.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise ConfigError(f"--out {self.out}: cannot create ({exc.strerror})") from exc
+
+    def _out_files(self) -> list[Path]:
+        """The files --out will hold."""
+        if self.out is None:
+            return []
+        files = [self.out / COSTS_PNG]
+        for entry in self.loaded:
+            files += [episodes_csv_path(self.out, entry.name), *_plot_paths(self.out, entry.name)]
+        return files
 
     def evaluate(self, entry: LoadedScheduler) -> None:
         """Clean run (for a scenario), the run itself, and its per-episode files."""
@@ -251,13 +271,11 @@ class Run:
         if self.out is None:
             return
         for r, entry in zip(self.results, self.loaded, strict=True):
-            stem = file_stem(r.scheduler)
+            reference_png, ics_png = _plot_paths(self.out, r.scheduler)
             ref = reference_trajectory(entry)
-            self.written.append(
-                plots.plot_reference(r.scheduler, ref, self.out / f"reference_{stem}.png")
-            )
-            self.written.append(plots.plot_ics(r, self.out / f"ics_{stem}.png"))
-        self.written.append(plots.plot_costs(self.results, self.out / "costs.png"))
+            self.written.append(plots.plot_reference(r.scheduler, ref, reference_png))
+            self.written.append(plots.plot_ics(r, ics_png))
+        self.written.append(plots.plot_costs(self.results, self.out / COSTS_PNG))
 
     def discard(self) -> None:
         """Remove what this run wrote (and --out if it made it): after a full disk, an output

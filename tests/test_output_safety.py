@@ -84,6 +84,32 @@ def test_a_node_as_an_output_path_is_refused_and_left_as_it_was(
     assert not (tmp_path / "out").exists()  # refused before any work
 
 
+DERIVED = [
+    ("csched.trainer.cli", "csched-train", ["cem", "--out", "OUT/p.pt"], "p.train.csv"),
+    ("csched.trainer.cli", "csched-train", ["cem", "--out", "OUT/p.pt"], "p.curve.png"),
+    ("csched.evaluation.cli", "csched-eval", ["sm", "--n", "3", "--out", "OUT"], "episodes_sm.csv"),
+    ("csched.evaluation.cli", "csched-eval", ["sm", "--n", "3", "--out", "OUT"], "costs.png"),
+    ("csched.trainer.sweep.cli", "csched-sweep", ["SWEEP", "--out", "OUT"], "results.json"),
+]
+
+
+@pytest.mark.parametrize(("module", "prog", "argv", "name"), DERIVED, ids=lambda v: str(v))
+def test_a_fifo_where_a_derived_output_lands_is_refused_before_work(
+    tmp_path, capsys, module, prog, argv, name
+):
+    """Files a command names itself (the training log, the eval CSVs and plots, the sweep's
+    results) are checked with the flag's path, not only when written at the end."""
+    out = tmp_path / "out"
+    out.mkdir()
+    fifo = _node(out / name, "fifo")
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('budget = { generations = 1 }\n[grid]\nalgorithm = ["cem"]\n')
+    args = [a.replace("OUT", str(out)).replace("SWEEP", str(sweep)) for a in argv]
+    assert importlib.import_module(module).main(args) == 2
+    assert f"{fifo}: is a FIFO" in _one_error_line(capsys, prog)
+    assert sorted(p.name for p in out.iterdir()) == [name] and _is_node(fifo, "fifo")
+
+
 def test_export_refuses_a_fifo_where_a_file_would_land(tmp_path, capsys, policy_file):
     from csched.export.cli import main
 

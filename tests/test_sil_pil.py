@@ -3,10 +3,12 @@
 Its frame rules match the Python node's frame by frame; a short closed-loop run equals the pure
 simulation; the SIL's fault kinds give the counters they give with the Python node; the
 firmware refuses malformed slcan lines; QEMU is stopped by pid on every way out, also when the
-harness is killed."""
+harness is killed; a work directory others control is refused, and an image that is not the
+one built there is rebuilt before QEMU runs it."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import signal
@@ -23,6 +25,7 @@ import pytest
 from waiting import wait_for
 
 import csched as c
+from csched.errors import OperationError
 from csched.export.cortexm import missing_tools
 from csched.firmware_sim import FirmwareConfig, RunState, SilOptions, run_sil
 from csched.firmware_sim.cli import main
@@ -371,3 +374,64 @@ def test_cli_runs_pil_and_refuses_what_it_cannot_do(policy, firmware, tmp_path, 
         assert main([*argv, *extra]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("csched-sil: error:") and words in err and "\n" not in err
+
+
+# --- the work directory runs nothing planted ----------------------------------------------
+NOBODY = 65534
+PLANTED = b"\x7fELF not the firmware csched built"
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_a_replaced_or_open_image_is_rebuilt_before_it_runs(policy_file, tmp_path):
+    art = c.load_policy(policy_file)
+    work = tmp_path / "pil"
+    built = build_firmware(art, work)
+    record = json.loads((work / "firmware.key").read_text())
+    assert record["elf_sha256"] == _sha(built.elf)
+    assert os.stat(work).st_mode & 0o777 == 0o700
+    good = _sha(built.elf)
+    built.elf.write_bytes(PLANTED)  # same firmware.key, another image
+    again = build_firmware(art, work)
+    assert _sha(again.elf) == good, "the planted image was kept"
+    os.chmod(again.elf, 0o777)  # anyone could have swapped it since
+    mtime = again.elf.stat().st_mtime_ns
+    rebuilt = build_firmware(art, work)
+    assert rebuilt.elf.stat().st_mtime_ns != mtime and os.stat(rebuilt.elf).st_mode & 0o022 == 0
+    reused = build_firmware(art, work)  # untouched: kept
+    assert reused.elf.stat().st_mtime_ns == rebuilt.elf.stat().st_mtime_ns
+
+
+@pytest.mark.parametrize("case", ["world-writable", "group-writable", "not yours"])
+def test_a_work_dir_others_control_is_refused_before_anything_runs(policy_file, tmp_path, case):
+    work = tmp_path / "pil"
+    work.mkdir()
+    if case == "not yours":
+        if os.geteuid() != 0:
+            pytest.skip("optional: giving a directory to another user needs root")
+        os.chown(work, NOBODY, NOBODY)
+        os.chmod(work, 0o755)
+        match = f"belongs to uid {NOBODY}"
+    else:
+        os.chmod(work, 0o777 if case == "world-writable" else 0o770)
+        match = "can be written by group or others"
+    with pytest.raises(OperationError, match=f"PIL work dir .*{match}"):
+        build_firmware(c.load_policy(policy_file), work)
+    assert list(work.iterdir()) == []  # nothing written, nothing compiled
+
+
+def test_cli_refuses_an_open_work_dir_in_one_line(policy_file, tmp_path, capsys):
+    work = tmp_path / "pil"
+    work.mkdir()
+    os.chmod(work, 0o777)
+    (work / "firmware.elf").write_bytes(PLANTED)
+    args = [str(policy_file), "--backend", "pil", "--work-dir", str(work), "--n", "1"]
+    assert main([*args, "--no-progress"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    errors = [line for line in err if line.startswith("csched-sil: error: ")]
+    assert len(errors) == 1 and "PIL work dir" in errors[0] and "0777" in errors[0], err
+    assert (work / "firmware.elf").read_bytes() == PLANTED and sorted(
+        p.name for p in work.iterdir()
+    ) == ["firmware.elf"]

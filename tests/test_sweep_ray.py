@@ -10,6 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -218,15 +219,24 @@ def _long_sweep(tmp_path: Path, ray_address: str, head: str = "") -> tuple[subpr
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), out
 
 
-def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, ray_address):
-    proc, out = _long_sweep(tmp_path, ray_address)
+def _driven(
+    proc: subprocess.Popen, act: Callable[[subprocess.Popen], int], timeout_s: float
+) -> tuple[int, str, str]:
+    """`act(proc)` (it returns the trial worker's pid), then the driver's end: (the pid, stdout,
+    stderr). The driver is killed if the test fails first."""
     try:
-        worker = _kill_trial_worker("cem-", proc, deadline_s=300)
-        stdout, stderr = proc.communicate(timeout=300)
+        worker = act(proc)
+        stdout, stderr = proc.communicate(timeout=timeout_s)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return worker, stdout, stderr
+
+
+def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, ray_address):
+    proc, out = _long_sweep(tmp_path, ray_address)
+    worker, stdout, stderr = _driven(proc, lambda p: _kill_trial_worker("cem-", p, 300), 300)
     assert proc.returncode == 1, stderr
     doc = _read(out)
     assert doc["ray"]["address"] == ray_address
@@ -240,13 +250,7 @@ def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, r
 
 def test_a_trial_past_its_timeout_leaves_no_directory(tmp_path, ray_address):
     proc, out = _long_sweep(tmp_path, ray_address, head='timeout = "90s"\n')
-    try:
-        worker = _running_trial("cem-", proc, 300)
-        stdout, stderr = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    worker, _, stderr = _driven(proc, lambda p: _running_trial("cem-", p, 300), 300)
     assert proc.returncode == 1, stderr
     (row,) = _read(out)["trials"]
     assert row["error"] == "killed: ran past the timeout of 90 s", row
@@ -258,14 +262,13 @@ def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray
     """Ctrl-C, or a batch system's SIGTERM at its time limit, on the driver: the running trial is
     cancelled, the results are written with it as interrupted, and the exit status is 128 + sig."""
     proc, out = _long_sweep(tmp_path, ray_address)
-    try:
-        worker = _running_trial("cem-", proc, 300)
-        os.kill(proc.pid, sig)
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+
+    def stop(p: subprocess.Popen) -> int:
+        worker = _running_trial("cem-", p, 300)
+        os.kill(p.pid, sig)
+        return worker
+
+    worker, _, stderr = _driven(proc, stop, 120)
     assert proc.returncode == 128 + sig, stderr
     how = "interrupted" if sig == signal.SIGINT else "terminated"
     assert stderr.strip().splitlines()[-1] == (

@@ -49,6 +49,16 @@ def test_result_records_the_policy_digest_and_a_clean_resume_keeps_it(finished, 
     assert (doc["policy_sha256"], doc["policy_digest"]) == (art.sha256, art.digest)
     row, problem = finished_row(out, trial)
     assert problem is None and row is not None and row["reused"] and row["failures"] == 57
+    assert (row["policy_sha256"], row["policy_digest"]) == (art.sha256, art.digest)
+
+
+def test_a_trial_whose_policy_does_not_load_is_recorded_as_failed(tmp_path):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(SWEEP)
+    trial = read_sweep(sweep).trials[0]
+    row = record_trial(tmp_path / "out", trial, _outcome(b"garbage"))
+    assert row["status"] == "failed" and row["error"].startswith("its policy does not load: ")
+    assert finished_row(tmp_path / "out", trial) == (None, None)
 
 
 def _garbage(directory):

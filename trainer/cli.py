@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from csched import cli
+from csched.iofiles import check_regular_target
 
 from .budget import Budget
 from .callbacks import ProgressBar
@@ -89,6 +90,9 @@ def _main(argv: Sequence[str] | None) -> int:
         raise TrainingConfigError("--out is required: the policy file to write")
     out = cli.output_file(args.out, "--out")
     log_dir = cli.output_dir(args.log_dir, "--log-dir") if args.log_dir else out.parent
+    log_csv, log_png = log_dir / f"{out.stem}.train.csv", log_dir / f"{out.stem}.curve.png"
+    for path in (log_csv, log_png):  # a FIFO there would stop the run only after training
+        check_regular_target(path)
     if config.family == "es" and config.es.executor == "ray":  # before torch builds anything
         from csched.ray_address import check_address
 
@@ -113,8 +117,7 @@ def _main(argv: Sequence[str] | None) -> int:
         earlier = (Path(args.log_dir) if args.log_dir else args.resume.parent) / (
             f"{args.resume.stem}.train.csv"
         )
-    log = TrainingLog(log_dir / f"{out.stem}.train.csv", log_dir / f"{out.stem}.curve.png",
-                      commit_on_end=False, earlier=earlier)  # fmt: skip
+    log = TrainingLog(log_csv, log_png, commit_on_end=False, earlier=earlier)
     try:
         trainer.learn(budget, [log, ProgressBar(budget, disable=args.no_progress)])
         saved = trainer.save(out)

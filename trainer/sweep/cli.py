@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from csched import cli
 from csched.errors import ConfigError
-from csched.iofiles import atomic_write_bytes
+from csched.iofiles import atomic_write_bytes, check_regular_target
 from csched.scratch import remove_orphans
 from csched.shutdown import signal_of
 
@@ -164,6 +164,8 @@ def _main(argv: Sequence[str] | None) -> int:
     args = _parser().parse_args(argv)
     json_target = cli.check_json_option(args.json)
     out = cli.output_dir(args.out, "--out")
+    for name in ("sweep.toml", "results.json", "results.csv", PLOT):
+        check_regular_target(out / name)  # refused now, not after the trials ran
     sweep = read_sweep(args.sweep)
     run = SweepRun(sweep, out)
     if args.list:

@@ -29,6 +29,8 @@ OK, FAILED, RUNNING, INTERRUPTED, NOT_RUN = "ok", "failed", "running", "interrup
 BASELINES = ("vf", "heuristic")
 """The benchmark figures of VF alone and the heuristic each trial's summary carries."""
 RESULT = "result.json"
+DIGESTS = ("policy_sha256", "policy_digest")
+"""What a finished trial's row records of its policy: the file's sha256 and its content digest."""
 TRIALS = "trials"
 CSV_FIELDS = ("trial", "configuration", "status", "failures", "episodes", "fail_rate",
               "mean_cost", "switches_per_episode", "beats_vf", "beats_heuristic", "updates",
@@ -104,10 +106,14 @@ def record_trial(out: Path, trial: Trial, outcome: Mapping[str, Any]) -> dict[st
         if directory.resolve() in target.parents:  # a file name never leaves the trial directory
             atomic_write_bytes(target, data)
     row = trial_row(trial, outcome)
-    doc: dict[str, Any] = json_safe({**row, "config": trial.config.to_dict()})  # type: ignore[assignment]
     if _regular_file(directory / POLICY):
-        art = load_policy_file(directory / POLICY)
-        doc["policy_sha256"], doc["policy_digest"] = art.sha256, art.digest
+        try:
+            art = load_policy_file(directory / POLICY)
+        except CschedError as exc:  # a trial whose policy does not load did not succeed
+            row |= {"status": FAILED, "error": f"its policy does not load: {exc}"}
+        else:
+            row |= dict(zip(DIGESTS, (art.sha256, art.digest), strict=True))
+    doc: dict[str, Any] = json_safe({**row, "config": trial.config.to_dict()})  # type: ignore[assignment]
     doc["digest"] = _doc_digest(doc)
     atomic_write_text(directory / RESULT, json.dumps(doc, indent=2) + "\n")
     return row
@@ -136,9 +142,9 @@ def finished_row(out: Path, trial: Trial) -> tuple[dict[str, Any] | None, str | 
         art = load_policy_file(policy)
     except CschedError as exc:
         return None, str(exc)
-    if (art.sha256, art.digest) != (doc.get("policy_sha256"), doc.get("policy_digest")):
+    if [art.sha256, art.digest] != [doc.get(k) for k in DIGESTS]:
         return None, f"{policy} is not the policy {RESULT} recorded (digest differs)"
-    row = {k: doc.get(k) for k in trial_row(trial, {"status": OK})}
+    row = {k: doc.get(k) for k in [*trial_row(trial, {"status": OK}), *DIGESTS]}
     row["reused"] = True
     return row, None
 
