@@ -7,6 +7,7 @@ link to one) is refused, never replaced; a full disk is one `DiskFullError` nami
 from __future__ import annotations
 
 import errno
+import hashlib
 import io
 import math
 import os
@@ -168,3 +169,12 @@ def json_safe(obj: object) -> object:
     if isinstance(obj, list | tuple):
         return [json_safe(v) for v in obj]
     return obj
+
+
+def sha256_file(path: str | Path) -> str:
+    """The sha256 of a file's bytes (hex), read in blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 16), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -39,7 +39,13 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="remove what a killed export left (staging dir in -o, build and QEMU dirs) and exit",
     )
-    p.add_argument("--to", choices=FORMATS, default="all", help="what to write (default: all)")
+    p.add_argument(
+        "--to",
+        choices=FORMATS,
+        default="all",
+        help="what to write: c, onnx, bundle (-o DIR becomes a bundle: header, host library, "
+        "ONNX, manifest.json) or all (the bundle's files into -o) (default: all)",
+    )
     p.add_argument(
         "-o", "--out-dir", metavar="DIR", default=".", help="output directory (default: .)"
     )

@@ -2,36 +2,45 @@
 
 Nothing lands in the output directory unless every file was generated (and, by default,
 verified): a failed or interrupted export (an error, Ctrl-C, or SIGTERM through csched-export)
-leaves the directory as it was; the staging directory is removed on the way out.
+leaves the directory as it was; the staging directory is removed on the way out. `bundle` and
+`all` write the same files (header, host library, both ONNX, `manifest.json`, see
+`csched.bundle`): `bundle` makes `-o DIR` the bundle by renaming the staged directory into place,
+`all` moves the files into an existing directory, the manifest last.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
+from collections.abc import Callable
 from contextlib import ExitStack, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import TracebackType
 
 from tqdm import tqdm
 
 from csched.artifact import PolicyArtifact
+from csched.bundle import MANIFEST
 from csched.errors import ConfigError, DiskFullError
 from csched.iofiles import check_regular_target
 from csched.scratch import remove_orphans, scratch_dir
 
+from .bundle import check_bundle_target, install_bundle, manifest, write_manifest
 from .cbuild import build_shared
 from .cgen import check_prefix
 from .cheader import DEFAULT_PREFIX, write_c_header
 from .cortexm import RUN_SCRATCH, SIZE_SCRATCH, missing_tools, target_size
 from .cpolicy import CPolicy
+from .model import ExportModel
 from .onnx_export import export_onnx
 from .reports import VerifySummary
 from .states import N_STATES
 from .verify import verify
 
-FORMATS = ("c", "onnx", "all")
+FORMATS = ("c", "onnx", "bundle", "all")
 STAGE_PREFIX = ".csched-export-"
 """The staging directory inside the output directory (removed however the export ends)."""
 BUILD_SCRATCH = "csched-build-"
@@ -39,9 +48,13 @@ BUILD_SCRATCH = "csched-build-"
 
 
 def remove_leftovers(out_dir: str | Path) -> list[Path]:
-    """Remove what a killed export left (its process gone): staging directories in `out_dir`,
-    build and QEMU directories in the temp dir. Returns what was removed."""
-    removed = remove_orphans(STAGE_PREFIX, out_dir)
+    """Remove what a killed export left (its process gone): staging directories in `out_dir` and
+    beside it (where `bundle` stages), build and QEMU directories in the temp dir. Returns what
+    was removed."""
+    out = Path(out_dir)
+    removed = remove_orphans(STAGE_PREFIX, out) + remove_orphans(
+        STAGE_PREFIX, out.absolute().parent
+    )
     for prefix in (BUILD_SCRATCH, RUN_SCRATCH, SIZE_SCRATCH):
         removed += remove_orphans(prefix)
     return removed
@@ -77,6 +90,18 @@ def _remove_if_empty(directory: Path) -> None:
         directory.rmdir()
 
 
+def _naming(out: Path, staging: Path) -> Callable[..., bool]:
+    """An exit callback: a full disk met while staging in `staging` is reported as `out`'s."""
+
+    def name_out(kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> bool:  # fmt: skip
+        if isinstance(exc, DiskFullError) and Path(exc.path).is_relative_to(staging):
+            raise DiskFullError(out) from None
+        return False
+
+    return name_out
+
+
 def export_policy(
     artifact: PolicyArtifact,
     out_dir: str | Path,
@@ -88,10 +113,12 @@ def export_policy(
     target: bool = True,
     cache: bool = True,
 ) -> ExportResult:
-    """Export `artifact` as `to` ("c", "onnx" or "all") into `out_dir`; verify unless told not to.
+    """Export `artifact` as `to` ("c", "onnx", "bundle" or "all") into `out_dir`; verify unless
+    told not to.
 
     Files: `<prefix>.h` (int8 weights with `int8`), `<prefix>.onnx` (input obs) and
-    `<prefix>_state.onnx` (input state). `target` adds the Cortex-M4F run when its tools exist.
+    `<prefix>_state.onnx` (input state); a bundle adds `lib<prefix>.so` (the header built for
+    this host) and `manifest.json`. `target` adds the Cortex-M4F run when its tools exist.
     `cache=False` compiles the host libraries in a private temporary directory, removed after.
     """
     if to not in FORMATS:
@@ -100,77 +127,93 @@ def export_policy(
         raise ConfigError("--int8 quantises the C header; use --to c or --to all")
     p = check_prefix(prefix)
     out = Path(out_dir)
-    want_c, want_onnx = to in ("c", "all"), to in ("onnx", "all")
+    whole = to == "bundle"  # the bundle is the directory, renamed in; else files move into it
+    if whole:
+        check_bundle_target(out)
+    want_bundle = to in ("bundle", "all")
+    want_c, want_onnx = want_bundle or to == "c", want_bundle or to == "onnx"
     names = [f"{p}.h"] * want_c + [f"{p}.onnx", f"{p}_state.onnx"] * want_onnx
+    names += [f"lib{p}.so", MANIFEST] * (to == "all")
     for name in names:  # a device node or FIFO there would be replaced by the move
         check_regular_target(out / name)
+    staging = out.parent if whole else out
     created = not out.exists()
-    _writable_dir(out)
-    remove_leftovers(out)
-    stages = 1 + want_onnx + (3 if run_verify else 0)
-    try:
-        with ExitStack() as stack:
-            if created:  # runs last: a failed export leaves no empty directory of its own making
-                stack.callback(_remove_if_empty, out)
-            bar = stack.enter_context(
-                tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
-            )
-            stage = stack.enter_context(scratch_dir(STAGE_PREFIX, out))
-            build_dir = None if cache else stack.enter_context(scratch_dir(BUILD_SCRATCH))
-            shipped: list[Path] = []
-            bar.set_description("C header")
-            float_header = write_c_header(artifact, stage / "float", p)
-            header = write_c_header(artifact, stage, p, int8=int8) if int8 else None
-            if want_c:
-                shipped.append(header or float_header)
+    _writable_dir(staging)
+    remove_leftovers(out if out.exists() else staging)
+    stages = 1 + want_onnx + (3 if run_verify else 0) + want_bundle
+    with ExitStack() as stack:
+        stack.push(_naming(out, staging))  # runs last, as does the next
+        if created:  # a failed export leaves no empty directory of its own making
+            stack.callback(_remove_if_empty, out)
+        bar = stack.enter_context(
+            tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
+        )
+        stage = stack.enter_context(scratch_dir(STAGE_PREFIX, staging))  # renamed in: `bundle`
+        build_dir = None if cache else stack.enter_context(scratch_dir(BUILD_SCRATCH))
+        shipped: list[Path] = []
+        bar.set_description("C header")
+        model = ExportModel(artifact)  # every writer below takes it: one calibration per export
+        float_header = write_c_header(model, stage / "float" if int8 else stage, p)
+        header = write_c_header(model, stage, p, int8=int8) if int8 else None
+        if want_c:
+            shipped.append(header or float_header)
+        bar.update()
+        onnx_paths = []
+        if want_onnx:
+            bar.set_description("ONNX")
+            onnx_paths = [
+                export_onnx(model, stage / f"{p}.onnx"),
+                export_onnx(model, stage / f"{p}_state.onnx", raw_state=True),
+            ]
+            shipped += onnx_paths
             bar.update()
-            onnx_paths = []
-            if want_onnx:
-                bar.set_description("ONNX")
-                onnx_paths = [
-                    export_onnx(artifact, stage / f"{p}.onnx"),
-                    export_onnx(artifact, stage / f"{p}_state.onnx", raw_state=True),
-                ]
-                shipped += onnx_paths
-                bar.update()
-            summary = None
-            if run_verify:
-                bar.set_description("compile C")
-                c_float = CPolicy(build_shared(float_header, p, build_dir), p) if want_c else None
-                c_int8 = CPolicy(build_shared(header, p, build_dir), p) if header else None
-                bar.update()
-                bar.set_description("parity + Cortex-M4F" if target else "parity")
-                tools = missing_tools()
-                run_target = target and want_c and not tools
-                summary = verify(
-                    artifact,
-                    c_float,
-                    onnx_paths,
-                    n_states,
-                    int8_c_policy=c_int8,
-                    target_header=(header or float_header) if run_target else None,
-                    target_prefix=p,
+        summary = None
+        if run_verify:
+            bar.set_description("compile C")
+            c_float = CPolicy(build_shared(float_header, p, build_dir), p) if want_c else None
+            c_int8 = CPolicy(build_shared(header, p, build_dir), p) if header else None
+            bar.update()
+            bar.set_description("parity + Cortex-M4F" if target else "parity")
+            tools = missing_tools()
+            run_target = target and want_c and not tools
+            summary = verify(
+                model,
+                c_float,
+                onnx_paths,
+                n_states,
+                int8_c_policy=c_int8,
+                target_header=(header or float_header) if run_target else None,
+                target_prefix=p,
+            )
+            if run_target and header is not None and summary.int8 is not None:
+                summary.int8.flash_bytes = {
+                    "float": target_size(float_header, p).flash,
+                    "int8": target_size(header, p).flash,
+                }
+            if target and want_c and tools:
+                summary.notes.append(
+                    f"Cortex-M4F run skipped: needs {', '.join(tools)} "
+                    "(apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
                 )
-                if run_target and header is not None and summary.int8 is not None:
-                    summary.int8.flash_bytes = {
-                        "float": target_size(float_header, p).flash,
-                        "int8": target_size(header, p).flash,
-                    }
-                if target and want_c and tools:
-                    summary.notes.append(
-                        f"Cortex-M4F run skipped: needs {', '.join(tools)} "
-                        "(apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
-                    )
-                bar.update(2)
-            if summary is not None and not summary.passed:
-                return ExportResult([], summary)
-            files = []
-            for path in shipped:
-                final = out / path.name
-                os.replace(path, final)
-                files.append(final)
-    except DiskFullError as exc:  # name the output directory, not the staging path inside it
-        if Path(exc.path).is_relative_to(out):
-            raise DiskFullError(out) from None
-        raise
+            bar.update(2)
+        if summary is not None and not summary.passed:
+            return ExportResult([], summary)
+        if want_bundle:
+            bar.set_description("bundle")
+            shipped_header = header or float_header
+            library = stage / f"lib{p}.so"
+            shutil.copyfile(build_shared(shipped_header, p, build_dir), library)
+            roles = dict(zip(("header", "onnx", "onnx_state"), shipped, strict=True))
+            roles["library"] = library
+            shipped += [library, write_manifest(stage, manifest(model, roles, p, int8, summary))]
+            bar.update()
+        if whole:
+            shutil.rmtree(stage / "float", ignore_errors=True)
+            install_bundle(stage, out)
+            return ExportResult([out / path.name for path in shipped], summary)
+        files = []
+        for path in shipped:
+            final = out / path.name
+            os.replace(path, final)
+            files.append(final)
     return ExportResult(files, summary)
