@@ -14,11 +14,12 @@ import argparse
 import logging
 import math
 import os
-import socket
+import shutil
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -27,6 +28,8 @@ import numpy as np
 import csched as c
 from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST
+from csched.ray_address import LOCAL_NAMES, LOOPBACK, check_address, host_port
+from csched.scratch import make_scratch_dir, remove_orphans
 from csched.shutdown import keeping_termination_handlers
 
 from .benchmark import (
@@ -43,14 +46,12 @@ from .benchmark import (
 from .loading import LoadedScheduler
 
 EXECUTORS = ("local", "ray")
-LOOPBACK = "127.0.0.1"
-LOCAL_NAMES = (LOOPBACK, "localhost", "::1")
-REACH_TIMEOUT_S = 5.0
-"""How long a --address may take to accept a connection before it is refused."""
 OBJECT_STORE_BYTES = 512 * 1024 * 1024
 """Object store of a local instance: policies, IC blocks and results are a few MB; Ray's default
 (30 % of RAM) would reserve 7 GB of /dev/shm on a shared 24 GB machine."""
 TASKS_PER_CPU = 4
+RAY_SCRATCH = "csched-ray-"
+"""The prefix of a local instance's session directory in the temp dir (`csched.scratch`)."""
 """IC blocks per cluster CPU, so a slow block (the oracle on hard ICs) does not idle the rest."""
 
 
@@ -70,11 +71,16 @@ class RaySession:
     owned: bool
     address: str | None
     cpus: float
+    temp_dir: Path | None = None
+    """A local instance's session files (Ray's default: /tmp/ray), removed by `close`."""
 
     def close(self) -> None:
         if self.owned:
             ray_module().shutdown()
             self.owned = False
+        if self.temp_dir is not None:
+            shutil.rmtree(self.temp_dir, ignore_errors=True)
+            self.temp_dir = None
 
 
 def connect(address: str | None = None, num_cpus: int | None = None) -> RaySession:
@@ -87,7 +93,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
     address = address or os.environ.get("RAY_ADDRESS") or None
     if "ray" in sys.modules and ray_module().is_initialized():
         return RaySession(False, address, _cluster_cpus(ray_module()))
-    target = None if address is None else _host_port(address)
+    target = None if address is None else host_port(address)
     if address is None or (target is not None and target[0] in LOCAL_NAMES):
         # Ray's local-only mode: the node's address is 127.0.0.1 and every server binds to it
         # (without it Ray rewrites 127.0.0.1, even in --address, to the machine's own address).
@@ -95,8 +101,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
     if address is not None:
-        where = f"--address {address}" if given else f"RAY_ADDRESS={address}"
-        _check_reachable(where, address, target)
+        where = check_address(given)
         ray = ray_module()
         try:
             with keeping_termination_handlers():
@@ -105,16 +110,23 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
             raise ConfigError(f"{where}: cannot join the Ray cluster ({exc})") from exc
         return RaySession(True, address, _cluster_cpus(ray))
     ray = ray_module()
-    with keeping_termination_handlers():
-        ray.init(
-            num_cpus=num_cpus or os.cpu_count() or 1,
-            include_dashboard=False,
-            _node_ip_address=LOOPBACK,
-            object_store_memory=OBJECT_STORE_BYTES,
-            _system_config={"task_oom_retries": 0},  # an out-of-memory trial fails, once
-            **quiet,
-        )
-    session = RaySession(True, None, _cluster_cpus(ray))
+    remove_orphans(RAY_SCRATCH)  # the session files of a killed run's local instance
+    temp_dir = make_scratch_dir(RAY_SCRATCH)
+    try:
+        with keeping_termination_handlers():
+            ray.init(
+                num_cpus=num_cpus or os.cpu_count() or 1,
+                include_dashboard=False,
+                _node_ip_address=LOOPBACK,
+                _temp_dir=str(temp_dir),
+                object_store_memory=OBJECT_STORE_BYTES,
+                _system_config={"task_oom_retries": 0},  # an out-of-memory trial fails, once
+                **quiet,
+            )
+    except BaseException:
+        shutil.rmtree(temp_dir, ignore_errors=True)
+        raise
+    session = RaySession(True, None, _cluster_cpus(ray), temp_dir)
     node_ip = ray.util.get_node_ip_address()
     if node_ip != LOOPBACK:
         session.close()
@@ -123,30 +135,6 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> RaySessi
             "csched's Ray helpers before ray, or start a head on loopback and pass --address"
         )
     return session
-
-
-def _host_port(address: str) -> tuple[str, int] | None:
-    """('10.0.0.1', 6379) from 'HOST:PORT' or 'ray://HOST:PORT'; None for anything else."""
-    host, sep, port = address.split("://", 1)[-1].rpartition(":")
-    return (host.strip("[]"), int(port)) if sep and host and port.isdigit() else None
-
-
-def _check_reachable(where: str, address: str, target: tuple[str, int] | None) -> None:
-    """Refuse, in a few seconds, an address where no Ray head answers (`ray.init` would retry
-    for minutes). 'auto' (the head started on this machine) is left to Ray."""
-    if address == "auto":
-        return
-    if target is None:
-        raise ConfigError(f"{where}: give the Ray head as HOST:PORT, e.g. 10.0.0.1:6379")
-    try:
-        with socket.create_connection(target, timeout=REACH_TIMEOUT_S):
-            pass
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise ConfigError(
-            f"{where}: no Ray head answers there ({reason}); start one with `ray start --head` "
-            "or check the address"
-        ) from None
 
 
 def _cluster_cpus(ray: ModuleType) -> float:
