@@ -19,7 +19,7 @@ from csched.params import CONTROLLERS
 from csched.schedulers import held_choice
 
 from .cheader import NO_INDEX
-from .model import ExportModel, as_model
+from .model import ExportModel, NumpyScheduler, as_model
 
 if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
     from csched.artifact import PolicyArtifact
@@ -144,3 +144,13 @@ class Held:
         """`compare` for a backend that gives logits only (the caller applies the rule)."""
         z = np.tile(np.asarray(logits, np.float32), (len(HELD_PREVIOUS), 1))
         return self.compare(held_choice(z, self.previous, margin))
+
+
+def c_reference(
+    source: PolicyArtifact | ExportModel, states: np.ndarray, fused: bool, int8: bool = False
+) -> Reference:
+    """The reference a compiled header is judged by: what the C computes (its order of sums,
+    one rounding per multiply-add when its build has `P_FUSED` 1, int8 layers as the int8 C)."""
+    model = as_model(source)
+    emulated = NumpyScheduler(model, int8=int8, fused=fused).logits(states)
+    return Reference.build(model, states, emulated)

@@ -34,7 +34,7 @@ from csched.export.nonfinite import (
     nonfinite_states,
     violations,
 )
-from csched.export.reference import LOGIT_TOL, TIE_GAP, output_scale
+from csched.export.reference import HELD_PREVIOUS, LOGIT_TOL, TIE_GAP, output_scale
 from csched.export.states import verification_states
 from csched.export.verify import target_check, verify
 from csched.export.weights import calibration_states, dense_layers, source_sha256
@@ -125,6 +125,13 @@ def test_golden_header_is_byte_identical(name, kind):
     assert text == (GOLDEN / name).read_text(), "regenerate with CSCHED_UPDATE_GOLDEN=1 if intended"
 
 
+COMPILER_NAMES = {
+    "__cplusplus", "__GNUC__", "__clang__", "__thumb2__", "__ARM_FP", "__ARM_ARCH_7EM__",
+    "__ARM_ARCH_8M_MAIN__", "__ARM_FEATURE_FMA", "__FP_FAST_FMAF", "__FMA__",
+}  # fmt: skip
+"""Macros the compiler predefines that the header tests (never defines)."""
+
+
 def _code(text: str) -> str:
     """The header without its comments."""
     return re.sub(r"/\*.*?\*/", "", text, flags=re.S)
@@ -139,8 +146,9 @@ def test_header_meets_the_firmware_bar(built, kind):
     code = _code(text)
     for banned in ("malloc", "calloc", "realloc", "free(", "printf", "double"):
         assert banned not in code
-    # reserved identifiers: none with a double underscore but the standard __cplusplus
-    assert set(re.findall(r"\b\w*__\w*\b", code)) == {"__cplusplus"}
+    # reserved identifiers: none with a double underscore but the compilers' own, only read
+    # (__cplusplus, the feature tests that pick the kernel and its rounding) and __asm__
+    assert set(re.findall(r"\b\w*__\w*\b", code)) <= COMPILER_NAMES | {"__asm__"}
     assert not re.search(r"\b_[A-Z]\w*", code)
     # fixed-width integer types only
     assert not re.search(r"\b(int|long|short|unsigned|signed|char)\b", code)
@@ -166,9 +174,9 @@ def test_header_meets_the_firmware_bar(built, kind):
     for line in _code(impl).splitlines():
         if re.match(r"^[A-Za-z_].*[=(]", line) and not line.startswith(("extern", "#")):
             assert line.startswith(("static const ", "static inline ", f"{P}_API ")), line
-    # weights stored input-major: W0 is [5][64]
+    # float weights in the kernel's read order (one flat array), int8 ones input-major
     if kind != "int8":
-        assert f"static const float {p}_W0[5][64]" in impl
+        assert f"static const float {p}_W0[320]" in impl
     else:
         assert f"static const int8_t {p}_Q0[5][64]" in impl
     # no recursion
@@ -291,8 +299,9 @@ def test_non_finite_rule_survives_fast_math(built):
 
 
 def test_huge_finite_states_never_give_a_non_finite_force(built):
-    """Far outside the plant's range the arithmetic overflows; the force stays finite and clipped,
-    and a step that cannot produce a force says NO_INDEX."""
+    """Far outside the plant's range the arithmetic overflows; the force stays finite and clipped
+    (0.0 where the law overflows), and step and step_held return the index select and
+    select_held do, for every previous index."""
     _, _, libs, _ = built
     huge = np.array(
         [[0.0, 0.0, 0.0, 3e38], [3e38, -3e38, 0.0, 0.0], [0.0, 3e38, 1e30, -3e38], [1e20] * 4]
@@ -304,7 +313,19 @@ def test_huge_finite_states_never_give_a_non_finite_force(built):
             assert i == -1 or u == libs[kind].force(int(i), s)
             if i == -1 and kind != "force":
                 assert u == 0.0
-    assert (libs["index"].step_batch(huge[:1])[0] == -1).all()  # dtheta^2 overflows in SM/LQR
+    cp = libs["index"]
+    assert (cp.step_batch(huge)[0] == cp.select_batch(huge)).all()
+    for previous in HELD_PREVIOUS:
+        index, force = cp.step_held_batch(huge, previous)
+        assert (index == cp.select_held_batch(huge, previous)).all()
+        assert np.isfinite(force).all()
+    # finite logits, but dtheta^2 overflows in the sliding-mode law: 0 N from SM, and step keeps
+    # select's index whichever controller the network picks
+    sm_overflow = np.array([[0.0, 0.0, 0.5, 1e21], [0.0, 0.0, -0.5, -1e21]])
+    assert (cp.force_batch(np.zeros(2), sm_overflow) == 0.0).all()
+    index, force = cp.step_batch(sm_overflow)
+    assert (index == cp.select_batch(sm_overflow)).all() and (index != -1).all()
+    assert (force == cp.force_batch(index, sm_overflow)).all()
 
 
 # -- the compilers ----------------------------------------------------------------------------
