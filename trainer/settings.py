@@ -10,7 +10,7 @@ import math
 import re
 from collections.abc import Callable, Container, Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, Self
 
 from csched.cli import finite_float, int_in
 from csched.limits import MAX_HIDDEN_LAYERS
@@ -42,11 +42,11 @@ class Spec:
         """The argparse `type` of this setting's flag (refuses NaN, inf and out-of-range)."""
         high = None if self.high is None else float(self.high)
         if self.kind == "int":
-            return int_in(_int_or_none(self.low), _int_or_none(high))
+            return int_in(_int_or_none(self.low), _int_or_none(self.high))  # exact for seeds
         if self.kind == "float":
             return finite_float(self.low, high, low_open=self.low_open)
         if self.kind == "ints":
-            return lambda text: parse_widths(text, int(self.high or math.inf))
+            return lambda text: parse_widths(text, math.inf if high is None else high)
         if self.kind == "seconds":
             return parse_duration_flag
         return str
@@ -132,6 +132,16 @@ class Settings:
 
     def check_fields(self, where: str) -> None:
         """Rules across this section's fields (each value alone is checked already)."""
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any], where: str) -> Self:
+        """The section built from config values, every error naming `where` (e.g. 'FILE: es')."""
+        specs = section_specs(cls)
+        checked = {k: specs[k].check(v, f"{where}.{k}") for k, v in values.items()}
+        try:
+            return cls(**checked)
+        except TrainingConfigError as exc:  # a rule across the section's fields
+            raise TrainingConfigError(str(exc).replace(cls.__name__, where)) from None
 
 
 def section_specs(cls: type) -> dict[str, Spec]:
