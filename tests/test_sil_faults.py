@@ -208,6 +208,37 @@ def test_scheduler_node_counts_backend_errors_and_bad_states():
     assert node.stats.answered == 1 and (answer.counter, answer.index) == (5, 2)
 
 
+def test_scheduler_node_answers_newer_counters_only_and_resyncs_on_episode():
+    """A repeat of the counter answered last is `repeated`, an older one (1..7 behind) `stale`;
+    neither reaches the backend; up to 8 ahead (lost frames) is answered; EPISODE resyncs."""
+    seen: list = []
+
+    class Recorder:
+        name = "recorder"
+
+        def select(self, state):
+            seen.append(float(state[0]))
+            return c.LQR
+
+    sink = CanPort(type("Sink", (), {"send": lambda self, msg: None})())  # type: ignore[arg-type]
+    node = SchedulerNode(sink, Recorder())
+
+    def state(counter: int, x: float) -> None:
+        node.handle(frame(f.STATE_ID, f.encode_state(counter, [x, 0.0, 0.0, 0.0])))
+
+    for counter, x in ((14, 0.1), (14, 0.2), (7, 0.3), (15, 0.4), (7, 0.5), (0, 0.6)):
+        state(counter, x)  # 14 first; repeat; 7 behind; 1 ahead; 8 ahead; 9 ahead = 7 behind
+    assert seen == pytest.approx([0.1, 0.4, 0.5], abs=1e-3) and dict(node.stats.rejected) == {
+        "repeated": 1,
+        "stale": 2,
+    }
+    assert [f.counter_is_stale(k, 7) for k in (7, 0, 15, 8, 6)] == [False, True, False, False, True]
+    node.handle(frame(f.EPISODE_ID, f.encode_episode(3)))  # the episode starts at counter 3
+    state(3, 0.7)
+    state(2, 0.8)  # behind the episode's first STATE
+    assert len(seen) == 4 and node.stats.rejected["stale"] == 3  # 3 answered, 2 not
+
+
 def test_status_heartbeat_carries_the_firmware_flags():
     class Lqr:
         name = "lqr"

@@ -112,6 +112,12 @@ def next_counter(counter: int) -> int:
     return (counter + 1) % COUNTER_MODULO
 
 
+def counter_is_stale(counter: int, last: int) -> bool:
+    """True when `counter` lies 1..7 steps behind `last` on the 4-bit circle (an old frame);
+    0 is a repeat, 1..8 ahead a newer frame (up to 7 frames in between lost or never sent)."""
+    return (counter - last) % COUNTER_MODULO > COUNTER_MODULO // 2
+
+
 def _encode(frame_id: int, values: dict[str, float | int]) -> bytes:
     return seal(frame_id, message(frame_id).encode({"CRC": 0, **values}, strict=True))
 

@@ -23,10 +23,12 @@ from ..clock import Clock, MonotonicClock
 from ..stats import percentiles_us
 from .bus import CanPort
 from .codec import (
+    COUNTER_MODULO,
     EPISODE_ID,
     INDEX_ID,
     STATE_ID,
     FrameError,
+    counter_is_stale,
     database,
     decode_episode,
     decode_state,
@@ -61,8 +63,11 @@ class SchedulerNode:
     """Decode STATE, `backend.select(state)`, send INDEX with the same counter; an EPISODE frame
     resets the backend (a held selection starts each episode from the plain argmax).
 
-    A STATE whose counter is the one answered last is rejected as `repeated` (E2E profile 1's
-    receiver check, as the PIL firmware makes it): a frame sent twice is answered once."""
+    A STATE whose counter is the one answered last is rejected as `repeated`, one whose counter
+    lies behind it (`counter_is_stale`: a replayed or delayed old frame) as `stale` (E2E
+    profile 1's receiver checks): a frame sent twice is answered once, an old one never, so
+    neither reaches the backend's memory. The EPISODE frame names the counter the episode's
+    first STATE carries, and the check starts from it."""
 
     RECEIVE_IDS = (STATE_ID, EPISODE_ID)
     """The frames the node's port must let through."""
@@ -94,6 +99,9 @@ class SchedulerNode:
         if counter == self.last_counter:
             self.stats.rejected["repeated"] += 1
             return
+        if self.last_counter is not None and counter_is_stale(counter, self.last_counter):
+            self.stats.rejected["stale"] += 1
+            return
         try:
             index = int(self.backend.select(state))
             payload = encode_index(counter, index, (self.clock.now_ns() - t0) // 1000)
@@ -108,13 +116,15 @@ class SchedulerNode:
         self.stats.answered += 1
 
     def start_episode(self, data: bytes) -> None:
-        """An EPISODE frame: reset the backend; a defective one is counted and changes nothing."""
+        """An EPISODE frame: reset the backend and the counter check; a defective one is counted
+        and changes nothing."""
         try:
-            decode_episode(data)
+            first = decode_episode(data)
         except FrameError as exc:
             self.stats.rejected[exc.kind] += 1
             return
         reset_memory(self.backend)
+        self.last_counter = (first - 1) % COUNTER_MODULO
 
     def serve(self, stop: threading.Event, poll_s: float = 0.05) -> NodeStats:
         """Receive and answer until `stop` is set (checked every `poll_s`); returns the stats."""
