@@ -145,6 +145,14 @@ class CompileCache:
         self.root = Path(root) if root is not None else default_cache_dir()
         self.max_bytes = max_bytes
 
+    def writable(self) -> bool:
+        """True when the directory, or the nearest one above it that exists, accepts new files
+        (False on a read-only root file system: an embedded board, a VM over the host's files)."""
+        for path in (self.root, *self.root.parents):
+            if path.exists():
+                return os.access(path, os.W_OK | os.X_OK)
+        return False
+
     def open(self) -> Path:
         """Create the directory (mode 0700) if needed and check it; returns it."""
         try:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from csched.artifact import PolicyArtifact
-from csched.export import DEFAULT_PREFIX, CPolicy, build_shared, write_c_header
+from csched.export import DEFAULT_PREFIX, CompileCache, CPolicy, build_shared, write_c_header
 
 from .backends import HeldBackend, StateLike
 
@@ -30,18 +30,21 @@ class CBackend(HeldBackend):
         prefix: str = DEFAULT_PREFIX,
         opt: str = "-O2",
     ) -> None:
-        """Write `<prefix>.h` and build the library in `work_dir` (default: the export cache).
+        """Write `<prefix>.h` and build the library in `work_dir` (default: the export cache;
+        where that cannot be written, a read-only root, a temporary directory: built each time).
 
         Raises OperationError when no C compiler is found or the build fails.
         """
         if work_dir is None:
             with tempfile.TemporaryDirectory(prefix="csched-c-") as tmp:
-                lib = build_shared(write_c_header(artifact, tmp, prefix), prefix, opt=opt)
+                out_dir = None if CompileCache().writable() else tmp
+                header = write_c_header(artifact, tmp, prefix)
+                self.library = build_shared(header, prefix, out_dir=out_dir, opt=opt)
+                self.policy = CPolicy(self.library, prefix)  # loaded: the file may go now
         else:
             header = write_c_header(artifact, work_dir, prefix)
-            lib = build_shared(header, prefix, out_dir=work_dir, opt=opt)
-        self.library = lib
-        self.policy = CPolicy(lib, prefix)
+            self.library = build_shared(header, prefix, out_dir=work_dir, opt=opt)
+            self.policy = CPolicy(self.library, prefix)
         super().__init__(artifact)
 
     def select(self, state: StateLike) -> int:
