@@ -1,9 +1,11 @@
 """The two SIL node programs, `python -m csched.firmware_sim.node {plant|scheduler} CONFIG.json`.
 
-The harness writes CONFIG.json, starts each node as its own process and reads JSON lines from
-its stdout: the scheduler prints {"event": "ready"} once its bus is open and {"event": "stats"}
-when stopped with SIGTERM; the plant prints {"event": "episode"} as each episode finishes and
-{"event": "done"} at the end. An expected error is {"event": "error"} and exit status 2.
+The harness writes CONFIG.json, starts both nodes at once as processes of their own and reads
+JSON lines from their stdout: the scheduler prints {"event": "ready"} once its bus is open and
+{"event": "stats"} when stopped with SIGTERM; the plant prints {"event": "ready"} once loaded,
+waits for {"event": "start", "scheduler_pid": N} on its stdin (sent when the scheduler is
+ready), then prints {"event": "episode"} as each episode finishes and {"event": "done"} at the
+end. An expected error is {"event": "error"} and exit status 2.
 Both die with the harness (PR_SET_PDEATHSIG), so a killed harness leaves no node running.
 The same builders run both nodes in one process for the `virtual` bus.
 """
@@ -53,7 +55,6 @@ class NodeConfig:
     seed: int = 0
     trace: str | None = None
     parent_pid: int | None = None
-    scheduler_pid: int | None = None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -133,13 +134,28 @@ def _serve_scheduler(config: NodeConfig) -> None:
     _emit("stats", stats=stats.to_dict() | {"realtime": report})
 
 
+def _await_start() -> int | None:
+    """Block until the harness says start (its scheduler listens): the scheduler's pid."""
+    line = sys.stdin.readline()
+    try:
+        message = json.loads(line)
+    except json.JSONDecodeError:
+        message = None
+    if not isinstance(message, dict) or message.get("event") != "start":
+        raise InputError("the harness closed the plant node's stdin before the start")
+    pid = message.get("scheduler_pid")
+    return pid if isinstance(pid, int) else None
+
+
 def _serve_plant(config: NodeConfig) -> None:
     if config.ics_path is None:
         raise InputError("the plant node needs ics_path")
     ics = np.load(config.ics_path, mmap_mode="r", allow_pickle=False)
     faults: dict[str, int] = {}
     with signals_as_exceptions():  # SIGTERM: close the bus and complete the trace
-        for record, faults in run_plant(config, ics, _kill_pid(config.scheduler_pid)):
+        _emit("ready", pid=os.getpid())
+        scheduler_pid = _await_start()
+        for record, faults in run_plant(config, ics, _kill_pid(scheduler_pid)):
             _emit("episode", record=record.to_dict(), faults=faults)
     _emit("done", faults=faults)
 

@@ -54,8 +54,9 @@ class NodeProcess(ChildProcess):
         fd = os.open(stderr, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o600)
         try:
             self.proc = subprocess.Popen(
-                argv, stdout=subprocess.PIPE, stderr=fd, text=True, start_new_session=True
-            )
+                argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=fd, text=True,
+                start_new_session=True,
+            )  # fmt: skip
         finally:
             os.close(fd)
         threading.Thread(target=self._read, daemon=True).start()
@@ -94,6 +95,15 @@ class NodeProcess(ChildProcess):
         if event.get("event") == "error":
             raise OperationError(f"{self.name} node: {event.get('message')}")
         return event
+
+    def tell(self, message: dict[str, Any]) -> None:
+        """Send the node one JSON line on its stdin (a node that is gone cannot read it)."""
+        assert self.proc.stdin is not None
+        try:
+            self.proc.stdin.write(json.dumps(message) + "\n")
+            self.proc.stdin.flush()
+        except OSError:
+            pass  # its exit is what next_event reports
 
     def stop(self, grace_s: float = 0.0) -> int | None:
         """Wait `grace_s` for the node to exit on its own, then SIGTERM (unless sent already),
@@ -145,21 +155,17 @@ def run_processes(
         np.save(work / "ics.npy", ics)
         config = replace(config, ics_path=str(work / "ics.npy"), parent_pid=os.getpid())
         cmd = [*prefix, sys.executable, "-m", "csched.firmware_sim.node"]
-        (work / "scheduler.json").write_text(config.to_json())
+        (work / "node.json").write_text(config.to_json())
         sched = NodeProcess(
-            [*cmd, "scheduler", str(work / "scheduler.json")],
-            "scheduler",
-            work / "scheduler.err",
+            [*cmd, "scheduler", str(work / "node.json")], "scheduler", work / "scheduler.err"
         )
         run.add_node(sched.proc.pid)
-        ready = sched.next_event(opts.start_timeout_s)
-        (work / "plant.json").write_text(replace(config, scheduler_pid=ready.get("pid")).to_json())
-        plant = NodeProcess(
-            [*cmd, "plant", str(work / "plant.json")],
-            "plant",
-            work / "plant.err",
-        )
+        plant = NodeProcess([*cmd, "plant", str(work / "node.json")], "plant", work / "plant.err")
         run.add_node(plant.proc.pid)
+        # both start up side by side; the plant begins once the scheduler listens
+        ready = sched.next_event(opts.start_timeout_s)
+        plant.next_event(opts.start_timeout_s)
+        plant.tell({"event": "start", "scheduler_pid": ready.get("pid")})
         while True:
             first = report.finished == 0
             event = plant.next_event(timeout_s + opts.start_timeout_s * first)
