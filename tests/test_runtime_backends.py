@@ -10,6 +10,8 @@ from held_policy import held_policy, held_rollout
 
 import csched as c
 from csched.errors import ConfigError
+from csched.export import CompileCache
+from csched.export.cache import CACHE_ENV
 from csched.runtime import Backend, backend_names, make_backend
 from csched.runtime.backend_onnx import OnnxBackend
 
@@ -79,6 +81,22 @@ def test_c_backend_builds_in_the_work_dir(policy_file, tmp_path):
         pytest.skip("needs gcc (apt install gcc)")
     backend = make_backend("c", policy_file, work_dir=tmp_path)
     assert (tmp_path / "csched_policy.h").exists() and backend.library.parent == tmp_path
+
+
+def test_c_backend_needs_no_writable_cache_on_a_read_only_root(policy_file, tmp_path, monkeypatch):
+    """Where the compile cache cannot be written, the library is built in a temporary directory,
+    loaded, and the directory removed: nothing is written under the cache's location."""
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc (apt install gcc)")
+    cache = tmp_path / "home" / ".cache"
+    monkeypatch.setenv(CACHE_ENV, str(cache))
+    assert CompileCache().writable()  # its parent tmp_path accepts files
+    monkeypatch.setattr(CompileCache, "writable", lambda self: False)
+    backend = make_backend("c", policy_file)
+    ref = make_backend("torch", policy_file)
+    states = _states()[:50]
+    assert [backend.select(s) for s in states] == [ref.select(s) for s in states]
+    assert not (tmp_path / "home").exists() and not backend.library.exists()
 
 
 def test_onnx_session_is_single_threaded_and_sequential(policy_file, tmp_path):
