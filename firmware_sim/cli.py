@@ -119,6 +119,13 @@ def _parser() -> argparse.ArgumentParser:
         default=5,
         help="N missed periods latch the safe controller (default 5)",
     )
+    p.add_argument(
+        "--start-timeout",
+        type=cli.finite_float(0, 3600, low_open=True),
+        default=SilOptions.start_timeout_s,
+        help=f"how long a node may take to start (0..3600 s, default "
+        f"{SilOptions.start_timeout_s:g}; more on a slow board or an emulated CPU)",
+    )
     p.add_argument("--safe-controller", default="VF", help="SM|VF|LQR (default VF)")
     p.add_argument(
         "--rt-priority",
@@ -216,6 +223,13 @@ def summary_table(report: SilReport) -> str:
     )
     if d["backend"] == PIL_BACKEND:
         lines.append(target_summary(d["scheduler"]))
+    elif d["scheduler"]:
+        s = d["scheduler"]
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(s["rejected"].items()) if n) or "none"
+        lines.append(
+            f"scheduler node: STATE received {s['received']}  answered {s['answered']}  "
+            f"rejected {kinds}"
+        )
     if d["trace"]:
         lines.append(f"bus trace {d['trace']}")
     if d["error"]:
@@ -277,6 +291,7 @@ def _options(args: argparse.Namespace, json_out: str | Path | None) -> SilOption
         trace=trace,
         keep_trajectories=args.keep_trajectories,
         max_episodes=args.json_episodes,
+        start_timeout_s=args.start_timeout,
     )
 
 
