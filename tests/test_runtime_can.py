@@ -10,12 +10,14 @@ import threading
 from collections.abc import Iterator
 
 import pytest
+from vcan import needs_vcan
 
 import csched as c
 from csched.firmware_sim import FirmwareConfig, SilOptions, run_sil
 from csched.runtime.can import (
     INDEX_ID,
     STATE_ID,
+    BusConfig,
     Interface,
     SchedulerNode,
     decode_index,
@@ -95,7 +97,16 @@ class Lqr:
 
 
 def test_a_port_over_slcan_carries_state_and_index(hub):
-    cfg = make_config("slcan", f"socket://127.0.0.1:{hub.port}")
+    exchange_state_and_index(make_config("slcan", f"socket://127.0.0.1:{hub.port}"))
+
+
+@needs_vcan
+def test_a_port_over_socketcan_carries_state_and_index():
+    exchange_state_and_index(make_config("socketcan"))
+
+
+def exchange_state_and_index(cfg: BusConfig) -> None:
+    """One STATE from a plant port answered by a scheduler node on another port of `cfg`."""
     plant, sched = open_port(cfg, (INDEX_ID,)), open_port(cfg, (STATE_ID,))
     try:
         node = SchedulerNode(sched, Lqr())

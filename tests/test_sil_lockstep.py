@@ -11,6 +11,7 @@ import uuid
 import numpy as np
 import pytest
 from held_policy import held_policy
+from vcan import needs_vcan
 
 import csched as c
 from csched.firmware_sim import FirmwareConfig, SilOptions, run_sil
@@ -179,10 +180,10 @@ def test_socketcan_without_vcan_names_the_options(policy_file):
         run_sil(policy_file, c.benchmark_ics(1), SilOptions(make_config("socketcan")))
 
 
+@needs_vcan
 def test_socketcan_on_vcan0(policy_file):
-    if not has_vcan():
-        pytest.skip("optional: no SocketCAN vcan0 on this host (scripts/setup-vcan.sh creates it)")
-    opts = SilOptions(make_config("socketcan"), firmware=FirmwareConfig(steps=100))
+    fw = FirmwareConfig(steps=100, reply_timeout_s=10.0)  # an emulated CPU stalls for seconds
+    opts = SilOptions(make_config("socketcan"), firmware=fw, start_timeout_s=900)
     report = run_sil(policy_file, c.benchmark_ics(2), opts)
     d = report.to_dict()
     assert report.error is None and d["frames"]["lost"] == 0

@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# Run a command next to vcan0 in a Linux guest, for hosts whose kernel has no SocketCAN: boots
+# the installed Debian kernel with virtme-ng (QEMU over this machine's root file system, read-only;
+# the checkout and its .venv as they are), creates vcan0 (scripts/setup-vcan.sh) and runs the
+# command from the checkout. The guest has no network device (vng's default: QEMU -net none).
+#   scripts/vcan-guest.sh                 the SIL check on vcan0 (scripts/vcan-check.py)
+#   scripts/vcan-guest.sh -- CMD ARGS...  any command, e.g. -- python -m pytest -m needs_vcan tests
+# Options:
+#   --out DIR      host directory the guest can write (default build/vcan-guest); $VCAN_OUT inside
+#   --kvm auto|no  auto (default): KVM when /dev/kvm is usable and a guest boots with it within
+#                  $VCAN_KVM_PROBE_S (20) seconds; no: TCG emulation only (slow, always works)
+#   --kernel PATH  the kernel to boot (default: the newest /boot/vmlinuz-*, modules in /lib/modules)
+# Needs: qemu-system-x86 busybox-static can-utils and a Debian kernel (linux-image-amd64), and
+# virtme-ng (pip, in the dev extras). Inside the guest HOME=/tmp and XDG_CACHE_HOME=/tmp/cache
+# (the root is read-only) and CSCHED_KERNEL=0 (the numpy reference: no compile under emulation).
+# The exit status is the command's; 2 when the guest cannot be started.
+set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+OUT="$ROOT/build/vcan-guest"
+KVM=auto
+KERNEL=""
+CPUS="${VCAN_CPUS:-2}"
+MEMORY="${VCAN_MEMORY:-2G}"
+die() { echo "vcan-guest.sh: error: $*" >&2; exit 2; }
+
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --out) OUT="${2:?--out needs a directory}"; shift 2 ;;
+        --kvm) KVM="${2:?--kvm needs auto or no}"; shift 2 ;;
+        --kernel) KERNEL="${2:?--kernel needs a path}"; shift 2 ;;
+        --) shift; break ;;
+        -h|--help) sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        *) die "unknown option $1 (see --help)" ;;
+    esac
+done
+[ "$KVM" = auto ] || [ "$KVM" = no ] || die "--kvm takes auto or no, not $KVM"
+[ $# -gt 0 ] || set -- python scripts/vcan-check.py --out "$OUT"
+
+PATH="$ROOT/.venv/bin:$PATH"  # vng runs virtme-run from PATH
+command -v vng >/dev/null || die "vng not found (make install: virtme-ng is in the dev extras)"
+command -v qemu-system-x86_64 >/dev/null || die "qemu-system-x86_64 not found (apt install qemu-system-x86)"
+command -v busybox >/dev/null || die "busybox not found (apt install busybox-static)"
+if [ -z "$KERNEL" ]; then
+    KERNEL="$(ls -1 /boot/vmlinuz-* 2>/dev/null | sort -V | tail -n 1)"
+    [ -n "$KERNEL" ] || die "no kernel in /boot (apt install linux-image-amd64)"
+fi
+[ -r "$KERNEL" ] || die "cannot read the kernel $KERNEL"
+mkdir -p "$OUT"
+OUT="$(cd "$OUT" && pwd)"
+
+# One string for the guest's shell: the environment, vcan0, then the command quoted word by word.
+printf -v CMD '%q ' "$@"
+INNER="export HOME=/tmp XDG_CACHE_HOME=/tmp/cache CSCHED_KERNEL=0 PYTHONDONTWRITEBYTECODE=1"
+INNER+=" VCAN_OUT=$(printf %q "$OUT") PATH=$(printf %q "$ROOT/.venv/bin"):\$PATH"
+INNER+=" CSCHED_STRICT_SKIPS=${CSCHED_STRICT_SKIPS:-0}"
+# The root comes over 9p without a page cache, so every process would read torch & co. anew:
+# the checkout (and its .venv) is shared once more and mounted over itself with cache=loose
+# (read once per boot); --out, hidden by that mount when it lies inside, is bound back.
+Q_ROOT=$(printf %q "$ROOT"); Q_OUT=$(printf %q "$OUT")
+INNER+="; mkdir -p /run/vcan-out && mount --bind $Q_OUT /run/vcan-out"
+INNER+=" && mount -t 9p -o trans=virtio,version=9p2000.L,cache=loose,msize=524288,ro csched $Q_ROOT"
+INNER+=" && mount --bind /run/vcan-out $Q_OUT"
+INNER+=" && cd $Q_ROOT && scripts/setup-vcan.sh >/dev/null && $CMD"
+SHARE="-fsdev local,id=csched,path=$ROOT,security_model=none,readonly=on,multidevs=remap"
+SHARE+=" -device virtio-9p-pci,fsdev=csched,mount_tag=csched"
+VNG=(vng --run "$KERNEL" --user root --cpus "$CPUS" --memory "$MEMORY" --rwdir "$OUT")
+VNG+=(--qemu-opts "$SHARE")
+
+if [ "$KVM" = auto ] && [ -r /dev/kvm ] && [ -w /dev/kvm ]; then
+    # A KVM guest can hang at boot under nested virtualisation: only a probe that ends in time
+    # proves it works; otherwise emulate.
+    if timeout -k 5 "${VCAN_KVM_PROBE_S:-20}" "${VNG[@]}" --exec true </dev/null >/dev/null 2>&1; then
+        echo "vcan-guest.sh: KVM" >&2
+    else
+        echo "vcan-guest.sh: KVM guest did not boot within ${VCAN_KVM_PROBE_S:-20} s; emulating (TCG)" >&2
+        VNG+=(--disable-kvm)
+    fi
+else
+    VNG+=(--disable-kvm)
+fi
+exec "${VNG[@]}" --exec "$INNER" </dev/null
