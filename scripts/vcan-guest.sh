@@ -13,7 +13,7 @@
 # Needs: qemu-system-x86 busybox-static can-utils and a Debian kernel (linux-image-amd64), and
 # virtme-ng (pip, in the dev extras). Inside the guest HOME=/tmp and XDG_CACHE_HOME=/tmp/cache
 # (the root is read-only) and CSCHED_KERNEL=0 (the numpy reference: no compile under emulation).
-# The exit status is the command's; 2 when the guest cannot be started.
+# The exit status is the command's; 2 when the guest cannot be started. Stop it by its process group.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 OUT="$ROOT/build/vcan-guest"
@@ -64,7 +64,7 @@ INNER+=" && cd $Q_ROOT && scripts/setup-vcan.sh >/dev/null && $CMD"
 SHARE="-fsdev local,id=csched,path=$ROOT,security_model=none,readonly=on,multidevs=remap"
 SHARE+=" -device virtio-9p-pci,fsdev=csched,mount_tag=csched"
 VNG=(vng --run "$KERNEL" --user root --cpus "$CPUS" --memory "$MEMORY" --rwdir "$OUT")
-VNG+=(--qemu-opts "$SHARE")
+VNG+=("--qemu-opts=$SHARE")  # "=": the value starts with a dash
 
 if [ "$KVM" = auto ] && [ -r /dev/kvm ] && [ -w /dev/kvm ]; then
     # A KVM guest can hang at boot under nested virtualisation: only a probe that ends in time
@@ -78,4 +78,9 @@ if [ "$KVM" = auto ] && [ -r /dev/kvm ] && [ -w /dev/kvm ]; then
 else
     VNG+=(--disable-kvm)
 fi
-exec "${VNG[@]}" --exec "$INNER" </dev/null
+# Through pipes: QEMU reopens its stdout and stderr by path, which would truncate a log file
+# and so drop the lines above from it.
+status=0
+"${VNG[@]}" --exec "$INNER" </dev/null > >(cat) 2> >(cat >&2) || status=$?
+wait
+exit "$status"

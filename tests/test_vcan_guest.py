@@ -8,6 +8,7 @@ process group (the session this test starts) on failure or timeout.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import os
@@ -54,28 +55,31 @@ def _missing_tools() -> list[str]:
     return missing + ([] if glob.glob("/boot/vmlinuz-*") else ["a kernel in /boot"])
 
 
-def _run_guest(out: Path) -> None:
-    """Boot the guest once and run GUEST_SCRIPT; it is stopped whatever happens."""
-    argv = [str(ROOT / "scripts" / "vcan-guest.sh"), "--out", str(out), "--", "bash", "-c"]
-    with (out.parent / "guest.log").open("wb") as log:
+def _run_in_session(argv: list[str], log: Path, env: dict[str, str] | None = None) -> int:
+    """Run `argv` in a session of its own (output to `log`) within GUEST_TIMEOUT_S; then stop
+    whatever of that session is left (the guest: vng, virtme-run, QEMU), by its process group."""
+    with log.open("wb") as sink:
         proc = subprocess.Popen(
-            [*argv, GUEST_SCRIPT], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+            argv, cwd=ROOT, env=env, stdout=sink, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True,
         )  # fmt: skip
     try:
-        status = proc.wait(GUEST_TIMEOUT_S)
+        return proc.wait(GUEST_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        pytest.fail(f"the guest did not finish in {GUEST_TIMEOUT_S:.0f} s (log: {log.name})")
+        pytest.fail(f"{argv[0]} did not finish in {GUEST_TIMEOUT_S:.0f} s (log: {log})")
     finally:
-        if proc.poll() is None:  # the guest's session: vng, virtme-run and QEMU, by our pgid
-            os.killpg(proc.pid, signal.SIGTERM)
+        for sig in (signal.SIGTERM, signal.SIGKILL):  # the group is ours while one member lives
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, sig)
             try:
                 proc.wait(10)
+                break
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(10)
-    tail = (out.parent / "guest.log").read_text(errors="replace")[-2000:]
-    assert status == 0 and (out / "pytest.status").exists(), f"guest status {status}:\n{tail}"
+                continue
+
+
+def _tail(log: Path) -> str:
+    return log.read_text(errors="replace")[-3000:]
 
 
 def _read(path: Path) -> str:
@@ -90,8 +94,8 @@ def test_sil_over_vcan0_with_can_utils_and_the_vcan_tests(tmp_path, record_prope
     if has_vcan():  # the needs_vcan tests run in this very session
         env = {**os.environ, "PATH": f"{VENV_BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
         argv = [sys.executable, str(ROOT / "scripts" / "vcan-check.py"), "--out", str(out)]
-        done = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
-        assert done.returncode == 0, done.stdout + done.stderr
+        status = _run_in_session(argv, tmp_path / "check.log", env)
+        assert status == 0, _tail(tmp_path / "check.log")
     else:
         missing = _missing_tools()
         if missing:
@@ -99,15 +103,17 @@ def test_sil_over_vcan0_with_can_utils_and_the_vcan_tests(tmp_path, record_prope
                 f"needs {', '.join(missing)} for the vcan0 guest (apt install linux-image-amd64 "
                 "qemu-system-x86 busybox-static can-utils; make install for virtme-ng)"
             )
-        _run_guest(out)
+        guest = [str(ROOT / "scripts" / "vcan-guest.sh"), "--out", str(out), "--"]
+        status = _run_in_session([*guest, "bash", "-c", GUEST_SCRIPT], tmp_path / "guest.log")
+        tail = _tail(tmp_path / "guest.log")
+        assert status == 0 and (out / "pytest.status").exists(), f"guest {status}:\n{tail}"
         assert set(_read(out / "net.txt").split()) == {"lo", "vcan0"}, "the guest has a network"
         assert _read(out / "pytest.status").strip() == "0", _read(out / "pytest.txt")
         suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
         assert suite is not None
         counts = {k: int(suite.get(k, "0")) for k in ("tests", "failures", "errors", "skipped")}
-        assert counts["tests"] >= 2 and counts["tests"] == counts["tests"] - sum(
-            counts[k] for k in ("failures", "errors", "skipped")
-        ), (counts, _read(out / "pytest.txt"))
+        passed = counts["tests"] >= 2 and counts["failures"] == counts["errors"] == 0
+        assert passed and counts["skipped"] == 0, (counts, _read(out / "pytest.txt"))
         record_property("guest_vcan_tests", counts["tests"])
     check = json.loads((out / "check.json").read_text()) if (out / "check.json").exists() else {}
     assert check.get("passed"), _read(out / "check.txt")
