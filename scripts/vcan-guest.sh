@@ -80,7 +80,11 @@ else
 fi
 # Through pipes: QEMU reopens its stdout and stderr by path, which would truncate a log file
 # and so drop the lines above from it.
+# The command goes in a file in --out: vng passes --exec on the kernel command line, which
+# holds 2 KiB on x86 (a longer one is cut and the guest hangs at boot).
+printf '%s\n' "$INNER" > "$OUT/.vcan-guest-command.sh"
 status=0
-"${VNG[@]}" --exec "$INNER" </dev/null > >(cat) 2> >(cat >&2) || status=$?
+"${VNG[@]}" --exec "bash $Q_OUT/.vcan-guest-command.sh" </dev/null > >(cat) 2> >(cat >&2) ||
+    status=$?
 wait
 exit "$status"
