@@ -42,14 +42,18 @@ def as_model(source: PolicyArtifact | ExportModel) -> ExportModel:
 
 
 class NumpyScheduler:
-    """A scheduler running the numpy emulation of the exported net (int8 or float) for `rollout`;
+    """A scheduler running the numpy emulation of the exported net (int8 or float; `fused` as a
+    build with `P_FUSED` 1 computes it) for `rollout`;
     it holds with the artifact's margin (`held_choice`) as the header does; `reset()` forgets."""
 
-    def __init__(self, source: PolicyArtifact | ExportModel, int8: bool = True) -> None:
+    def __init__(
+        self, source: PolicyArtifact | ExportModel, int8: bool = True, fused: bool = False
+    ) -> None:
         model = as_model(source)
         artifact = model.artifact
         self.layers = model.layers(int8)
         self.int8 = int8
+        self.fused = fused
         self.activation = artifact.policy.activation
         self.action_kind = artifact.action_kind
         self.plant = artifact.plant
@@ -62,7 +66,8 @@ class NumpyScheduler:
 
     def logits(self, states: np.ndarray) -> np.ndarray:
         """Network outputs (N, n_out) for states (N, 4)."""
-        return forward(self.layers, observe(states, self.plant), self.activation, self.int8)
+        obs = observe(states, self.plant)
+        return forward(self.layers, obs, self.activation, self.int8, self.fused)
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         out = self.logits(states)

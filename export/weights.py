@@ -13,6 +13,8 @@ from csched.errors import ConfigError
 from csched.initial import box_ics
 from csched.observation import observe
 
+from .numerics import dense32
+
 if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
     from csched.artifact import PolicyArtifact
 
@@ -119,16 +121,17 @@ def _quantised(weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def forward(
-    layers: list[Dense], obs: np.ndarray, activation: str, int8: bool = False
+    layers: list[Dense], obs: np.ndarray, activation: str, int8: bool = False, fused: bool = False
 ) -> np.ndarray:
-    """float32 forward pass as the C computes it: int8 accumulates sum(q x) in float, then * s + b."""
+    """float32 forward pass as the C computes it: int8 accumulates sum(q x) in float, then * s + b;
+    a float layer sums in the C's order, fused (`P_FUSED` 1) or not (`numerics.dense32`)."""
     h = np.asarray(obs, dtype=np.float32)
     for k, layer in enumerate(layers):
         quant = layer.int8 if int8 else None
         if quant is not None:
             h = (h @ quant[0].T.astype(np.float32)) * quant[1] + layer.bias
         else:
-            h = h @ layer.weight.T + layer.bias
+            h = dense32(h, layer.weight, layer.bias, fused)
         if k < len(layers) - 1:
             h = np.maximum(h, np.float32(0)) if activation == "relu" else np.tanh(h)
     return h.astype(np.float32)
