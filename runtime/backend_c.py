@@ -21,15 +21,23 @@ from csched.export.cpolicy import CPolicy
 from .backends import HeldBackend, PolicySource, StateLike
 
 
-def _built_library(source: PolicySource, work_dir: Path | None, prefix: str, opt: str) -> Path:
-    """Generate `<prefix>.h` for a policy file and build it (the training side: jinja2, gcc)."""
-    from csched.export import build_shared, write_c_header
+def _built_policy(
+    source: PolicySource, work_dir: Path | None, prefix: str, opt: str
+) -> tuple[Path, CPolicy]:
+    """Generate `<prefix>.h` for a policy file, build it (the training side: jinja2, gcc) and
+    load it. Without `work_dir` the library goes in the export cache or, where that cannot be
+    written (a read-only root), in a temporary directory removed once it is loaded."""
+    from csched.export import CompileCache, build_shared, write_c_header
 
-    if work_dir is None:
-        with tempfile.TemporaryDirectory(prefix="csched-c-") as tmp:
-            return build_shared(write_c_header(source, tmp, prefix), prefix, opt=opt)  # type: ignore[arg-type]
-    header = write_c_header(source, work_dir, prefix)  # type: ignore[arg-type]
-    return build_shared(header, prefix, out_dir=work_dir, opt=opt)
+    if work_dir is not None:
+        header = write_c_header(source, work_dir, prefix)  # type: ignore[arg-type]
+        lib = build_shared(header, prefix, out_dir=work_dir, opt=opt)
+        return lib, CPolicy(lib, prefix)
+    with tempfile.TemporaryDirectory(prefix="csched-c-") as tmp:
+        out_dir = None if CompileCache().writable() else tmp
+        header = write_c_header(source, tmp, prefix)  # type: ignore[arg-type]
+        lib = build_shared(header, prefix, out_dir=out_dir, opt=opt)
+        return lib, CPolicy(lib, prefix)  # loaded: the file may go now
 
 
 class CBackend(HeldBackend):
@@ -46,21 +54,22 @@ class CBackend(HeldBackend):
         opt: str = "-O2",
     ) -> None:
         """Load the bundle's library, or write `<prefix>.h` for a policy file and build the
-        library in `work_dir` (default: the export cache).
+        library in `work_dir` (default: the export cache; where that cannot be written, a
+        read-only root, a temporary directory: built at each start).
 
         Raises OperationError when no C compiler is found, the build fails, or the library's
         compiled-in margin is not the source's.
         """
         if isinstance(source, Bundle):
-            lib, prefix = source.files["library"], source.prefix
+            self.library, prefix = source.files["library"], source.prefix
+            self.policy = CPolicy(self.library, prefix)
         else:
-            lib = _built_library(source, None if work_dir is None else Path(work_dir), prefix, opt)
-        self.library = lib
-        self.policy = CPolicy(lib, prefix)
+            work = None if work_dir is None else Path(work_dir)
+            self.library, self.policy = _built_policy(source, work, prefix, opt)
         super().__init__(source)
         if np.float32(self.policy.hysteresis) != np.float32(self.margin):
             raise OperationError(
-                f"{lib}: holds by a margin of {self.policy.hysteresis:g}, the policy by "
+                f"{self.library}: holds by a margin of {self.policy.hysteresis:g}, the policy by "
                 f"{self.margin:g}; export it again"
             )
 
