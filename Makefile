@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.csched-installed
 
-.PHONY: install test lint unit bench demo clean
+.PHONY: install test lint unit bench guest demo clean
 
 install: $(STAMP)
 
@@ -30,6 +30,10 @@ bench: install
 	$(PY) -m pytest benchmarks --benchmark-columns=min,median,mean,stddev,rounds --benchmark-json=build/benchmarks.json
 
 test: lint unit bench
+
+# SocketCAN for real: the SIL over vcan0 in a Linux guest (virtme-ng, TCG): docs/sil.md
+guest: install
+	CSCHED_GUEST=1 $(PY) -m pytest tests/test_vcan_guest.py -p no:benchmark -v
 
 demo: install
 	$(PY) scripts/demo.py

@@ -89,6 +89,11 @@ def _read(path: Path) -> str:
 @pytest.mark.needs_tool
 @pytest.mark.slow
 def test_sil_over_vcan0_with_can_utils_and_the_vcan_tests(tmp_path, record_property):
+    if os.environ.get("CSCHED_GUEST") != "1":
+        pytest.skip(
+            "optional: the vcan0 guest runs with `make guest` (CSCHED_GUEST=1); it is not yet "
+            "part of make test, whose budget it has not been shown to fit under TCG"
+        )
     out = tmp_path / "out"
     out.mkdir()
     if has_vcan():  # the needs_vcan tests run in this very session
