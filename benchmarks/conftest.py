@@ -3,6 +3,10 @@ the end of every run a table compares them with the committed `baseline_<area>.j
 slowdown shows in CI output even when it stays inside the gates.
 
 Refresh a baseline (on a quiet machine) with `CSCHED_UPDATE_BASELINE=1 make bench`.
+
+The gates are wall-clock figures: they run under `make bench` (CI's benchmark step), where
+pytest-benchmark times them; a run that disables it (xdist, `--benchmark-disable`,
+`-p no:benchmark`) skips them rather than gate on untimed calls.
 """
 
 from __future__ import annotations
@@ -22,6 +26,28 @@ SLOWER = 2.0
 
 _RESULTS: dict[str, dict[str, dict[str, float]]] = {}
 """area -> benchmark name -> {"p50_us", "p99_us"}, filled by the `latency` fixture."""
+
+
+def _timing_off(config: pytest.Config) -> str | None:
+    """Why pytest-benchmark is not timing this run, or None when it is."""
+    if not config.pluginmanager.hasplugin("benchmark"):
+        return "pytest-benchmark is not loaded"
+    if config.getoption("benchmark_disable", False):
+        return "--benchmark-disable"
+    if getattr(config.option, "numprocesses", None):
+        return "xdist workers (pytest-benchmark does not time in parallel)"
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Skip the benchmarks when nothing times them: their gates would judge untimed calls."""
+    why = _timing_off(config)
+    if why is None:
+        return
+    skip = pytest.mark.skip(reason=f"wall-clock benchmarks need timing ({why}): run `make bench`")
+    for item in items:
+        if item.path.is_relative_to(HERE):
+            item.add_marker(skip)
 
 
 def _area(module_name: str) -> str:

@@ -4,13 +4,14 @@ trained-size policy's single-state call against the 10 ms control period (paper:
 
 from __future__ import annotations
 
-import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
+from side_by_side import timed_beside
 
 import csched as c
-from csched.evaluation import evaluate_scheduler
+from csched.evaluation import eval_time_us, evaluate_scheduler
 
 LOOP_ICS = 10  # the per-IC loop is timed on a subset and scaled to 350
 LARGE_ICS = 3_500  # four chunks of the streaming evaluation
@@ -19,12 +20,16 @@ LARGE_ICS = 3_500  # four chunks of the streaming evaluation
 def test_benchmark_rollout_vectorised_vs_per_ic(benchmark):
     ics = c.benchmark_ics()
     sched = c.PreferenceScheduler()
-    benchmark.pedantic(c.rollout, args=(ics, sched), rounds=3, iterations=1, warmup_rounds=1)
-    vectorised_s = benchmark.stats.stats.median
-    t0 = time.perf_counter()
-    for i in range(LOOP_ICS):
-        c.rollout(ics[i : i + 1], sched)
-    loop_s = (time.perf_counter() - t0) / LOOP_ICS * len(ics)
+
+    def per_ic_loop() -> None:
+        for i in range(LOOP_ICS):
+            c.rollout(ics[i : i + 1], sched)
+
+    best_s = timed_beside(
+        benchmark, lambda: c.rollout(ics, sched), {"loop": per_ic_loop}, rounds=3, warmup_rounds=1
+    )
+    vectorised_s = benchmark.stats.stats.min
+    loop_s = best_s["loop"] / LOOP_ICS * len(ics)
     ratio = loop_s / vectorised_s
     benchmark.extra_info.update(
         vectorised_s=round(vectorised_s, 3), per_ic_loop_s=round(loop_s, 2), speedup=round(ratio, 1)
@@ -35,26 +40,18 @@ def test_benchmark_rollout_vectorised_vs_per_ic(benchmark):
     assert ratio >= 20, f"vectorised benchmark only {ratio:.1f}x faster than one IC at a time"
 
 
-def _per_episode_s(n: int, rounds: int) -> float:
-    """Best of `rounds` wall times of a streaming evaluation of n benchmark-box ICs, per episode."""
+def _streaming(n: int) -> Callable[[], object]:
+    """A streaming evaluation of n benchmark-box ICs (made beforehand: not timed)."""
     ics = c.box_ics(n, 5)
-    best = float("inf")
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        evaluate_scheduler(c.PreferenceScheduler(), ics, timing=False, progress=False)
-        best = min(best, time.perf_counter() - t0)
-    return best / n
+    return lambda: evaluate_scheduler(c.PreferenceScheduler(), ics, timing=False, progress=False)
 
 
 def test_streaming_time_per_episode_vs_the_350_ic_run(benchmark):
-    small_s = _per_episode_s(c.BENCHMARK_N, rounds=3)
-    benchmark.pedantic(
-        evaluate_scheduler,
-        args=(c.PreferenceScheduler(), c.box_ics(LARGE_ICS, 5)),
-        kwargs={"timing": False, "progress": False},
-        rounds=2,
-        iterations=1,
+    """The 10x larger set and the 350-IC run timed in the same rounds (side by side)."""
+    best_s = timed_beside(
+        benchmark, _streaming(LARGE_ICS), {"350": _streaming(c.BENCHMARK_N)}, rounds=2
     )
+    small_s = best_s["350"] / c.BENCHMARK_N
     large_s = benchmark.stats.stats.min / LARGE_ICS
     ratio = large_s / small_s
     benchmark.extra_info.update(
@@ -82,3 +79,21 @@ def test_policy_call_share_of_the_period(benchmark):
     print(f"\npolicy call: {median_us:.0f} µs = {100 * median_us / period_us:.2f} % of the period")
     assert median_us < 0.05 * period_us, f"policy call {median_us:.0f} µs, over 5 % of the period"
     assert np.asarray(sched(state)).shape == (1,)
+
+
+def test_eval_time_us_reports_the_call_pytest_benchmark_times(benchmark):
+    """csched-eval's us/call figure (`eval_time_us`, in the rounds' setup) against
+    pytest-benchmark's timing of the same single-state call, side by side."""
+    sched, states = c.PreferenceScheduler(), c.benchmark_ics(10)
+    reported: list[float] = []
+    benchmark.pedantic(
+        sched,
+        args=(states[:1],),
+        setup=lambda: reported.append(eval_time_us(sched, states, calls=20)),
+        rounds=30,
+        iterations=1,
+    )
+    timed_us = benchmark.stats.stats.median * 1e6
+    figure_us = float(np.median(reported))
+    benchmark.extra_info.update(eval_time_us=round(figure_us, 2), timed_us=round(timed_us, 2))
+    assert 0.5 < figure_us / timed_us < 2.0, (figure_us, timed_us)

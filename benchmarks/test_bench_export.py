@@ -5,13 +5,13 @@ Goal: C <= 1 us per select on this machine; the paper's Python policy took ~33 u
 
 from __future__ import annotations
 
-import timeit
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
+from side_by_side import timed_beside
 
 import csched as c
 from csched.export import CPolicy, build_shared, export_onnx, write_c_header
@@ -52,10 +52,6 @@ def _ort_call(sess, s1):
     return lambda: sess.run(["index"], feed)
 
 
-def _per_call_us(fn, number=2000):
-    return min(timeit.repeat(fn, number=number, repeat=3)) / number * 1e6
-
-
 def test_torch_single_sample(benchmark, setup):
     sched, _, _, states = setup
     benchmark(_torch_call(sched, states[:1]))
@@ -75,13 +71,13 @@ def test_c_select_single_ctypes_call(benchmark, setup):
 
 
 def test_c_select_batched(benchmark, setup):
-    """C per select through one ctypes call per 1000 states, with torch and onnxruntime timed
-    side by side in the same test for the ratios, and the C harness's own clock."""
+    """C per select through one ctypes call per 1000 states, with torch and onnxruntime single
+    calls timed in the same rounds (side by side) for the ratios, and the C harness's own clock."""
     sched, sess, cp, states = setup
-    benchmark(cp.select_batch, states)
-    c_us = benchmark.stats.stats.median / BATCH * 1e6
-    torch_us = _per_call_us(_torch_call(sched, states[:1]), 500)
-    ort_us = _per_call_us(_ort_call(sess, states[:1]))
+    single = {"torch": _torch_call(sched, states[:1]), "onnxruntime": _ort_call(sess, states[:1])}
+    best_s = timed_beside(benchmark, lambda: cp.select_batch(states), single, rounds=50, number=20)
+    c_us = benchmark.stats.stats.min / BATCH * 1e6
+    torch_us, ort_us = (best_s[name] * 1e6 for name in single)
     harness_ns = min(cp.bench_ns(states, reps=1) for _ in range(50))  # min: code, not load
     benchmark.extra_info.update(
         c_us_per_select_batched=c_us,
@@ -92,4 +88,4 @@ def test_c_select_batched(benchmark, setup):
         onnxruntime_over_c=ort_us / c_us,
     )
     assert harness_ns <= C_SELECT_GOAL_NS, f"C select {harness_ns:.0f} ns > {C_SELECT_GOAL_NS} ns"
-    assert c_us < ort_us < torch_us
+    assert c_us < ort_us < torch_us, (c_us, ort_us, torch_us)

@@ -18,13 +18,26 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
 @pytest.mark.parametrize(
-    ("spec", "name"), [("sm", "sm"), ("VF", "vf"), ("lqr", "lqr"), ("heuristic", "heuristic")]
+    ("spec", "name", "index"),
+    [
+        ("sm", "sm", c.SM),
+        ("VF", "vf", c.VF),
+        ("lqr", "lqr", c.LQR),
+        ("heuristic", "heuristic", None),
+    ],
 )
-def test_builtins(spec, name):
+def test_builtins(spec, name, index):
     loaded = load_scheduler(spec)
     sched = loaded.scheduler
     assert (loaded.path, loaded.digest) == (None, None)
     assert sched.name == name and sched.action_kind == "index"
+    states = c.benchmark_ics()
+    picked = sched(states)
+    if index is None:  # the hand-made rule, which switches between controllers
+        np.testing.assert_array_equal(picked, c.PreferenceScheduler()(states))
+        assert len(np.unique(picked)) > 1
+    else:  # a single-controller baseline: its one index, in every state
+        assert picked.tolist() == [index] * len(states)
 
 
 def test_policy_file_and_repeated_names(policy_file, force_policy_file):
@@ -58,9 +71,29 @@ def test_foreign_and_missing(tmp_path):
         load_schedulers([])
 
 
-def test_eval_time_is_a_positive_median():
-    us = eval_time_us(c.PreferenceScheduler(), c.benchmark_ics(10), calls=20)
-    assert 0 < us < 1e5
+class _Counting:
+    """An index scheduler that records the batch shape of every call and every reset."""
+
+    name, action_kind = "counting", "index"
+
+    def __init__(self) -> None:
+        self.shapes: list[tuple[int, ...]] = []
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        self.shapes.append(states.shape)
+        return np.zeros(len(states), dtype=np.int64)
+
+
+def test_eval_time_times_single_states_after_a_reset_each():
+    """What `eval_time_us` times (its figures are benchmarks/test_bench_eval.py's): one warm-up,
+    then `calls` single-state calls, each after a reset, as a controller makes them."""
+    sched = _Counting()
+    us = eval_time_us(sched, c.benchmark_ics(10), calls=20, budget_s=60.0)
+    assert sched.shapes == [(1, 4)] * 21 and sched.resets == 21 and us > 0
 
 
 def test_shipped_csnn_and_cem_load_by_format():
@@ -69,4 +102,8 @@ def test_shipped_csnn_and_cem_load_by_format():
     )
     assert isinstance(csnn, CSNNScheduler) and csnn.name == "csnn"
     assert isinstance(cem, c.PolicyScheduler) and cem.name == "cem"
-    assert set(np.unique(csnn(c.benchmark_ics(20)))) <= {0, 1, 2}
+    states = c.benchmark_ics()
+    np.testing.assert_array_equal(csnn(states), c.load_csnn(MODELS / "csnn.pt")(states))
+    np.testing.assert_array_equal(cem(states), c.load_policy(MODELS / "cem.pt").scheduler()(states))
+    for sched in (csnn, cem):  # trained schedulers switch: each picks all three controllers
+        assert np.unique(sched(states)).tolist() == [0, 1, 2]

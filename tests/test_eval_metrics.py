@@ -36,13 +36,20 @@ def result_of(traj: c.Trajectory, name: str = "hand") -> EvalResult:
     )
 
 
-def test_summary_matches_hand_computation():
-    traj = hand_trajectory()
+def hand_costs() -> tuple[float, float]:
+    """J of the two episodes of `hand_trajectory`, by hand (P = diag(1, 1, 5, 1), R = 0.01,
+    T = 0.01 s)."""
     # episode 0: stage costs (s'Ps + R u^2) T for k = 0, 1, plus the terminal s_2'P s_2
     j0 = (0.01 + 5 * 0.04 + 0.01 * 4.0) * 0.01 + (0.01 + 0.01 + 5 * 0.01 + 0.01 * 1.0) * 0.01
     j0 += 0.01 + 5 * 0.0 + 0.04
     # episode 1: one stage (k = 0), terminal at its failing state s_1
     j1 = (0.0 + 1.0 + 5 * 2.25 + 9.0 + 0.01 * 16.0) * 0.01 + (0.01 + 1.0 + 5 * 2.56 + 9.0)
+    return j0, j1
+
+
+def test_summary_matches_hand_computation():
+    traj = hand_trajectory()
+    j0, j1 = hand_costs()
     s = c.summarize(traj)
     assert s.raw == pytest.approx([j0, j1])
     assert s.costs == pytest.approx([j0, j1 + 1000.0])  # 10 x median(j0) < 1000
@@ -94,6 +101,18 @@ def test_json_writes_null_for_missing_figures():
 
 
 def test_table_lists_each_scheduler_and_the_cost_change():
+    """The baseline is the same episodes with none failed: J clean = (j0 + j1) / 2, and the
+    failure penalty of 1000 on one of two episodes is the change."""
+    j0, j1 = hand_costs()
+    clean_traj = hand_trajectory()
+    clean_traj.failed[:] = False
+    clean = result_of(clean_traj, "alpha")
+    assert clean.summary.mean_cost == pytest.approx((j0 + j1) / 2)
     a, b = result_of(hand_trajectory(), "alpha"), result_of(hand_trajectory(), "beta")
-    text = format_table([a, b], baseline=[a, b])
-    assert "alpha" in text and "beta" in text and "+0.0" in text and "T = 0.01" in text
+    text = format_table([a, b], baseline=[clean, a])
+    rows = {line.split()[0]: line.split() for line in text.splitlines()[2:4]}
+    expected = 100 * 1000.0 / (j0 + j1)  # ((j0 + j1 + 1000) / 2 - (j0 + j1) / 2) / ((j0 + j1) / 2)
+    assert expected == pytest.approx(4333.2, abs=0.05)
+    assert rows["alpha"][-2:] == [f"{(j0 + j1) / 2:.4g}", f"{expected:+.1f}"]
+    assert rows["beta"][-2:] == [f"{(j0 + j1 + 1000) / 2:.4g}", "+0.0"]  # against itself
+    assert "T = 0.01" in text

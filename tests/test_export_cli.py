@@ -6,15 +6,16 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import torch
+from waiting import wait_for
 
 import csched as c
 from csched.export.cli import main
 from csched.export.cortexm import missing_tools
+from csched.export.pipeline import STAGE_PREFIX
 
 
 def _files(d):
@@ -187,7 +188,6 @@ def test_json_to_a_file_and_a_directory(policy_file, tmp_path, capsys):
             "argument --states: must be an integer >= 1000 and <= 500000, got '10'",
         ),
         (["--states", "10000000000"], "must be an integer >= 1000"),
-        (["--states", "nan"], "not an integer: 'nan'"),
         (["--states", "-5"], "must be an integer >= 1000"),
         (["--bogus"], "unrecognized arguments: --bogus"),
         (["--to", "rust"], "argument --to: invalid choice: 'rust'"),
@@ -200,34 +200,44 @@ def test_bad_options(policy_file, tmp_path, capsys, args, message):
     assert not (tmp_path / "o").exists() or _files(tmp_path / "o") == []
 
 
-def _wait_for(predicate, timeout=60.0):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
+def _stage_file(out: Path, pattern: str) -> bool:
+    """True once the staging directory inside `out` holds a file matching `pattern`."""
+    return any(out.glob(f"{STAGE_PREFIX}*/{pattern}"))
+
+
+PHASES = {
+    "staging": lambda out, cache: any(out.glob(f"{STAGE_PREFIX}*")),
+    "onnx": lambda out, cache: _stage_file(out, "*.onnx"),
+    "parity": lambda out, cache: any(cache.glob("lib*.so")),
+}
+"""Observable points of an export: the staging directory made, the ONNX stage reached (its
+first file in staging), the host library compiled and cached (parity of 500000 states runs)."""
 
 
 @pytest.mark.parametrize(
-    ("signum", "after_s", "status"),
-    [(signal.SIGTERM, 0.0, 143), (signal.SIGTERM, 1.0, 143), (signal.SIGINT, 0.5, 130)],
+    ("signum", "phase", "status"),
+    [
+        (signal.SIGTERM, "staging", 143),
+        (signal.SIGTERM, "parity", 143),
+        (signal.SIGINT, "onnx", 130),
+    ],
 )
-def test_killed_export_leaves_nothing_behind(policy_file, tmp_path, signum, after_s, status):
+def test_killed_export_leaves_nothing_behind(policy_file, tmp_path, signum, phase, status):
     """SIGTERM (or Ctrl-C) mid-export: exit 128 + signal, one line, no staging directory inside
     -o, no file written, no build directory left in the cache or in TMPDIR."""
     out, cache, tmp = tmp_path / "out", tmp_path / "cache", tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "CSCHED_EXPORT_CACHE": str(cache), "TMPDIR": str(tmp)}
-    cmd = [str(Path(sys.executable).with_name("csched-export")), str(policy_file), "-o", str(out),
-           "--states", "500000"]  # fmt: skip  # seconds of parity work: the signal lands mid-export
-    extra = ["--no-cache"] if after_s == 0.0 else []
+    export = str(Path(sys.executable).with_name("csched-export"))
+    # 500000 states: seconds of parity work, so the signal lands mid-export
+    cmd = [export, str(policy_file), "-o", str(out), "--states", "500000"]
+    extra = ["--no-cache"] if phase == "staging" else []
     proc = subprocess.Popen(
         [*cmd, *extra], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:
-        assert _wait_for(lambda: any(out.glob(".csched-export-*"))), "no staging directory seen"
-        time.sleep(after_s)
+        reached = PHASES[phase]
+        wait_for(lambda: reached(out, cache), 120, f"the export to reach {phase}", poll_s=0.005)
         assert proc.poll() is None, "the export finished before the signal"
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)

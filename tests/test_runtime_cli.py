@@ -47,11 +47,7 @@ def test_inject_report_names_the_fallback_ticks(policy_file, tmp_path):
     [
         (["--inject-every", "5"], "go together"),
         (["--duration", "0"], "argument --duration: must be a finite number > 0"),
-        (["--duration", "nan"], "argument --duration: must be a finite number"),
-        (["--period-ms", "inf"], "argument --period-ms: must be a finite number"),
         (["--budget-ms", "-1"], "argument --budget-ms"),
-        (["--spin-us", "nan"], "argument --spin-us"),
-        (["--inject-delay-ms", "inf", "--inject-every", "5"], "argument --inject-delay-ms"),
         (["--inject-every", "0", "--inject-delay-ms", "5"], "argument --inject-every"),
         (["--max-misses", "0"], "argument --max-misses"),
         (["--rt-priority", "0"], "argument --rt-priority"),

@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -173,10 +172,26 @@ def _running_trial(prefix: str, proc: subprocess.Popen, timeout_s: float) -> int
     return wait_for(started, timeout_s, f"a running trial {prefix}", poll_s=0.5)[0]
 
 
+def _generations_logged(pid: int) -> int:
+    """Rows of the training log the trial in worker `pid` is writing (its working directory is
+    the trial directory; rows go to a temporary file beside policy.train.csv as they come)."""
+    try:
+        logs = list(Path(f"/proc/{pid}/cwd").glob(".policy.train.csv.*.tmp"))
+        return max((len(log.read_text().splitlines()) - 1 for log in logs), default=0)
+    except OSError:
+        return 0
+
+
 def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -> None:
-    """SIGKILL the Ray worker running the trial whose id starts with `prefix`."""
+    """SIGKILL the Ray worker running the trial whose id starts with `prefix`, once it has
+    logged a generation: a kill in training, not at start-up."""
     pid = _running_trial(prefix, proc, deadline_s)
-    time.sleep(2.0)  # let it get going: a kill in training, not at start-up
+
+    def training() -> bool:
+        assert proc.poll() is None, f"the sweep ended before trial {prefix} trained"
+        return _generations_logged(pid) >= 1
+
+    wait_for(training, deadline_s, f"trial {prefix} to log a generation", poll_s=0.2)
     os.kill(pid, signal.SIGKILL)
 
 

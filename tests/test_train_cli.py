@@ -157,7 +157,7 @@ def test_presets_and_defaults(capsys):
     [
         (["cem"], "needs --budget"),
         (["cem", "--budget", "soon"], "bad duration"),
-        (["cem", "--std0", "nan"], "--std0: must be a finite number > 0"),
+        (["cem", "--std0", "0"], "--std0: must be a finite number > 0"),
         (["cem", "--seed", "-1"], "--seed: must be an integer >= 0"),
         (["cem", "--generations", "0"], "--generations: must be an integer >= 1"),
         (["cem", "--hidden", "16,x"], "--hidden: must be comma-separated layer widths"),

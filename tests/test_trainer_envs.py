@@ -1,5 +1,7 @@
 """Gymnasium envs and the batched VecEnv: API contracts and agreement with the core rollout."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -12,24 +14,44 @@ from csched.trainer import (
     FORCE_ENV_ID,
     SCHEDULER_ENV_ID,
     BatchedCartPoleVecEnv,
+    CartPoleForceEnv,
     CartPoleSchedulerEnv,
 )
 
+ENVS = {SCHEDULER_ENV_ID: CartPoleSchedulerEnv, FORCE_ENV_ID: CartPoleForceEnv}
 
-@pytest.mark.parametrize("env_id", [SCHEDULER_ENV_ID, FORCE_ENV_ID])
+
+@pytest.mark.parametrize("env_id", list(ENVS))
 def test_registered_envs_pass_gymnasium_check(env_id):
     env = gym.make(env_id)
-    check_env(env.unwrapped, skip_render_check=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a soft-advice warning fails the test too
+        check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert set(info) >= {"state", "force", "index", "scores"}
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     assert info["scores"].shape == (3,) and np.isfinite(r)
 
 
-def test_sb3_env_checker_accepts_scheduler_env():
+@pytest.mark.parametrize("env_id", list(ENVS))
+def test_sb3_env_checker_has_no_advice_for_our_envs(env_id):
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    sb3_check(CartPoleSchedulerEnv(), warn=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_check(ENVS[env_id](), warn=True)
+
+
+def test_sb3_env_checker_warns_about_an_unnormalised_force_action():
+    """The check above can fail: a force env acting in newtons (not [-1, 1]) gets SB3's advice."""
+    from gymnasium import spaces
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    env = CartPoleForceEnv()
+    f_max = env.sim.plant.f_max
+    env.action_space = spaces.Box(-f_max, f_max, (1,), dtype=np.float32)
+    with pytest.warns(UserWarning, match="symmetric and normalized Box action space"):
+        sb3_check(env, warn=True)
 
 
 def _ic_radii(difficulty: float, n: int = 200) -> np.ndarray:
@@ -120,12 +142,10 @@ def test_vecenv_trains_with_sb3():
     """SB3 drives the VecEnv end to end: steps are counted, episodes reported, weights move."""
     from stable_baselines3 import DQN, PPO
 
-    for model in (
-        PPO("MlpPolicy", BatchedCartPoleVecEnv(4, seed=0), n_steps=32, batch_size=64, n_epochs=1,
-            seed=0),
-        DQN("MlpPolicy", BatchedCartPoleVecEnv(4, seed=0), learning_starts=50, train_freq=1,
-            seed=0),
-    ):  # fmt: skip
+    venv = [BatchedCartPoleVecEnv(4, seed=0) for _ in range(2)]
+    ppo = PPO("MlpPolicy", venv[0], n_steps=32, batch_size=64, n_epochs=1, seed=0)
+    dqn = DQN("MlpPolicy", venv[1], learning_starts=50, train_freq=1, seed=0)
+    for model in (ppo, dqn):
         before = [p.detach().clone() for p in model.policy.parameters()]
         model.learn(256 if isinstance(model, PPO) else 200)
         assert model.num_timesteps >= 200
