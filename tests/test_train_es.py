@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 import torch
@@ -15,6 +17,7 @@ from csched.trainer.curriculum import GenerationCurriculum, SuccessCurriculum
 from csched.trainer.errors import TrainingConfigError, TrainingError
 from csched.trainer.es import ESTrainer
 from csched.trainer.population import PopulationEvaluator, PopulationScheduler, get_flat, set_flat
+from csched.trainer.strategy import AskTellStrategy
 
 
 def es_config(algorithm: str = "cem", seed: int = 0, **sections: dict) -> TrainConfig:
@@ -55,13 +58,28 @@ def test_flat_round_trip_and_wrong_length():
         set_flat(policy, theta[:-1])
 
 
-@pytest.mark.parametrize(
-    "make",
-    [
-        lambda x0: CEM(x0, CEMConfig(popsize=20, std0=1.0), seed=0),
-        lambda x0: CMAES(x0, CMAESConfig(popsize=20, sigma0=1.0), seed=0),
-    ],
-)
+STRATEGIES: list[Callable[[np.ndarray], AskTellStrategy]] = [
+    lambda x0: CEM(x0, CEMConfig(popsize=20, std0=1.0), seed=0),
+    lambda x0: CMAES(x0, CMAESConfig(popsize=20, sigma0=1.0), seed=0),
+]
+"""Both strategies as the ES trainer takes them (mypy checks each against the Protocol)."""
+
+
+@pytest.mark.parametrize("make", STRATEGIES, ids=["cem", "cmaes"])
+def test_strategies_share_the_ask_tell_shape(make: Callable[[np.ndarray], AskTellStrategy]) -> None:
+    es = make(np.zeros(3))
+    x = es.ask()
+    assert x.shape == (20, 3) and es.generation == 0 and es.stop() == {}
+    es.tell(x, -np.sum(x**2, axis=1))
+    assert es.generation == 1 and es.mean.shape == (3,)
+    assert set(es.result) == {"xmean", "xbest", "fbest"}
+    assert es.result["fbest"] == pytest.approx(np.max(-np.sum(x**2, axis=1)))
+    assert set(es.state()) == {"std_mean", "noise"}
+    with pytest.raises(TrainingError, match="3 fitness values for 20"):
+        es.tell(es.ask(), np.zeros(3))
+
+
+@pytest.mark.parametrize("make", STRATEGIES, ids=["cem", "cmaes"])
 def test_strategies_climb_a_quadratic(make):
     es = make(np.full(10, 3.0))
     start = -np.sum(es.mean**2)

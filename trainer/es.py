@@ -23,6 +23,7 @@ from .config import TrainConfig
 from .curriculum import GenerationCurriculum
 from .imitation import clone_scheduler
 from .population import PopulationEvaluator, get_flat, set_flat
+from .strategy import AskTellStrategy
 from .validation import validate, validation_ics
 
 STRATEGIES = {"cem": CEM, "cmaes": CMAES}
@@ -68,7 +69,7 @@ class ESTrainer(NetworkTrainer):
         ss = np.random.SeedSequence(self.seed)
         es_seed, ic_seed = (int(s.generate_state(1)[0]) for s in ss.spawn(2))
         cls = STRATEGIES[config.algorithm.removesuffix("-force")]
-        self.strategy: CEM | CMAES = cls(get_flat(self.policy), self.strategy_config, es_seed)
+        self.strategy: AskTellStrategy = cls(get_flat(self.policy), self.strategy_config, es_seed)
         self.rng = np.random.default_rng(ic_seed)
         self.evaluator = PopulationEvaluator(self.policy.architecture, self.action_kind, None,
                                              plant, self.gains, es.workers, es.fail_penalty,
