@@ -17,9 +17,15 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+TYPECHECK := build/typecheck
+SUBPACKAGES := trainer evaluation export runtime firmware_sim
+
+# mypy reads the package as installed: csched/ with the five folders inside it (pyproject).
 lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	rm -rf $(TYPECHECK) && mkdir -p $(TYPECHECK)/csched
+	ln -s $(abspath csched)/* $(abspath $(SUBPACKAGES)) $(TYPECHECK)/csched/
 	$(VENV)/bin/mypy
 
 unit: install

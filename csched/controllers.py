@@ -30,7 +30,8 @@ def sliding_mode_force(
     )
     u_hat = (p.M + m) * ddx_r + m * l * c * dth_r - m * l * s * dth * dth + p.b * dx
     sigma = dth + gains.sm_lambda * th
-    return u_hat + gains.sm_gamma * np.clip(sigma / gains.sm_phi, -1.0, 1.0)
+    u: np.ndarray = u_hat + gains.sm_gamma * np.clip(sigma / gains.sm_phi, -1.0, 1.0)
+    return u
 
 
 def all_forces(

@@ -64,7 +64,8 @@ class CostToGoNet(nn.Module):
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         z = states / self.scale
-        return (self.body(z) + self.skip(z))[:, 0]
+        cost: torch.Tensor = (self.body(z) + self.skip(z))[:, 0]
+        return cost
 
 
 class CSNNScheduler:
@@ -104,7 +105,8 @@ class CSNNScheduler:
         return torch.stack([net(x) for net in self.nets], dim=1).double().numpy()
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        return np.argmin(self.costs(states), axis=1)
+        costs: np.ndarray = np.argmin(self.costs(states), axis=1)
+        return costs
 
 
 def net_parameter_count(hidden: int) -> int:

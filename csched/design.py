@@ -55,7 +55,8 @@ def discrete_lqr(
     rr = np.array([[float(r)]])
     x = scipy.linalg.solve_discrete_are(ad, bd, q, rr)
     k = np.linalg.solve(rr + bd.T @ x @ bd, bd.T @ x @ ad)
-    return k[0]
+    gains: np.ndarray = k[0]
+    return gains
 
 
 def numeric_jacobian(

@@ -44,7 +44,10 @@ def radius_ics(n: int, difficulty: float | np.ndarray, rng: np.random.Generator)
     direction = rng.standard_normal((n, 4))
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     radius = rng.uniform(0.0, 1.0, n) * np.broadcast_to(np.asarray(difficulty, float), (n,))
-    return np.clip(direction * radius[:, None] * RADIUS_SCALE, -RADIUS_SCALE, RADIUS_SCALE)
+    ics: np.ndarray = np.clip(
+        direction * radius[:, None] * RADIUS_SCALE, -RADIUS_SCALE, RADIUS_SCALE
+    )
+    return ics
 
 
 def box_ics(n: int, rng: np.random.Generator | int) -> np.ndarray:

@@ -102,7 +102,8 @@ def _clip(v: float, lo: float, hi: float) -> float:
 @njit(cache=True, error_model="numpy")
 def _dot4(a: float, b: float, c: float, d: float, k: np.ndarray, o: int) -> float:
     """(a, b, c, d) . k[o:o+4] in numpy's summation order."""
-    return (a * k[o] + c * k[o + 2]) + (b * k[o + 1] + d * k[o + 3])
+    dot: float = (a * k[o] + c * k[o + 2]) + (b * k[o + 1] + d * k[o + 3])
+    return dot
 
 
 @njit(cache=True, error_model="numpy")
@@ -139,7 +140,9 @@ def _force(
 
 
 @njit(cache=True, error_model="numpy")
-def _scores(x: float, dx: float, th: float, dth: float, w: np.ndarray, plant: np.ndarray):
+def _scores(
+    x: float, dx: float, th: float, dth: float, w: np.ndarray, plant: np.ndarray
+) -> tuple[float, float, float]:
     """reward.preference_scores for one state: (SM, VF, LQR)."""
     e_th = abs(th) / w[W_THREF]
     e_x = abs(x) / plant[P_XMAX]
@@ -183,7 +186,7 @@ def _reward(
     plant: np.ndarray,
     pref_on: bool,
     force_on: bool,
-):
+) -> tuple[float, float]:
     """reward.shaped_reward for one state after the step, before the difficulty: (r, V)."""
     v = _dot4(x * x, dx * dx, th * th, dth * dth, w, W_V)
     if math.isnan(v_prev):
@@ -228,7 +231,9 @@ def _sincos(m: int, th: np.ndarray, sn: np.ndarray, cs: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def _accel(x: float, dx: float, dth: float, s: float, c: float, u: float, q: tuple):
+def _accel(
+    x: float, dx: float, dth: float, s: float, c: float, u: float, q: tuple[float, ...]
+) -> tuple[float, float]:
     """plant.accelerations with the wall force, for one row; q = _plant_constants(plant)."""
     mp, l, b, d, g, inertia, mass, x_max, onset, wall_k, wall_c = q
     if x > onset:
@@ -259,7 +264,7 @@ def _accel(x: float, dx: float, dth: float, s: float, c: float, u: float, q: tup
 
 
 @njit(cache=True, error_model="numpy")
-def _plant_constants(plant: np.ndarray) -> tuple:
+def _plant_constants(plant: np.ndarray) -> tuple[float, ...]:
     return (
         plant[P_MP],
         plant[P_L],
@@ -276,7 +281,18 @@ def _plant_constants(plant: np.ndarray) -> tuple:
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate(j: int, ddx: float, ddth: float, x, dx, th, dth, dt: float, v_max, dth_max) -> None:
+def _integrate(
+    j: int,
+    ddx: float,
+    ddth: float,
+    x: np.ndarray,
+    dx: np.ndarray,
+    th: np.ndarray,
+    dth: np.ndarray,
+    dt: float,
+    v_max: float,
+    dth_max: float,
+) -> None:
     """The semi-implicit Euler update of plant.step with the rate limits, for row j."""
     dxj = dx[j] + ddx * dt
     x[j] = x[j] + dxj * dt
@@ -325,7 +341,7 @@ def _advance(
 
 
 @njit(cache=True, error_model="numpy")
-def _work(n: int):
+def _work(n: int) -> tuple[np.ndarray, ...]:
     """x, dx, th, dth, sin, cos, force work arrays and the row ids of one block."""
     return (
         np.empty(n),
@@ -340,14 +356,24 @@ def _work(n: int):
 
 
 @njit(cache=True, error_model="numpy")
-def _load(m: int, src: np.ndarray, rows: np.ndarray, x, dx, th, dth) -> None:
+def _load(
+    m: int,
+    src: np.ndarray,
+    rows: np.ndarray,
+    x: np.ndarray,
+    dx: np.ndarray,
+    th: np.ndarray,
+    dth: np.ndarray,
+) -> None:
     for j in range(m):
         i = rows[j]
         x[j], dx[j], th[j], dth[j] = src[i, 0], src[i, 1], src[i, 2], src[i, 3]
 
 
 @njit(cache=True, error_model="numpy")
-def _store(j: int, dst: np.ndarray, i: int, x, dx, th, dth) -> None:
+def _store(
+    j: int, dst: np.ndarray, i: int, x: np.ndarray, dx: np.ndarray, th: np.ndarray, dth: np.ndarray
+) -> None:
     dst[i, 0], dst[i, 1], dst[i, 2], dst[i, 3] = x[j], dx[j], th[j], dth[j]
 
 

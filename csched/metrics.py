@@ -21,7 +21,8 @@ def raw_costs(traj: Trajectory, cost: CostParams = DEFAULT_COST) -> np.ndarray:
     stage = (traj.states[:, :-1] ** 2) @ p + cost.r * traj.forces**2
     running = np.where(mask, stage, 0.0).sum(axis=1) * cost.T
     last = traj.states[np.arange(traj.n), traj.length]
-    return running + (last**2) @ p
+    j: np.ndarray = running + (last**2) @ p
+    return j
 
 
 def failure_penalty(raw: np.ndarray, failed: np.ndarray, cost: CostParams = DEFAULT_COST) -> float:
@@ -42,7 +43,8 @@ def switches(traj: Trajectory) -> np.ndarray:
     """Controller changes per episode, over the steps it ran (force policies: 0)."""
     idx = traj.indices.astype(np.int64)
     changed = (idx[:, 1:] != idx[:, :-1]) & traj.active_mask()[:, 1:]
-    return changed.sum(axis=1)
+    count: np.ndarray = changed.sum(axis=1)
+    return count
 
 
 def mean_ci95(values: np.ndarray) -> tuple[float, float, float]:

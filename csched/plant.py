@@ -104,12 +104,14 @@ def step_one(state: np.ndarray, force: float, plant: PlantParams = DEFAULT_PLANT
     About a microsecond through the compiled kernel (`step` on one row: ~100 µs)."""
     if kernel.enabled():
         return kernel.step_one(state, force, plant)
-    return step(as_states(state), float(force), plant)[0]
+    nxt: np.ndarray = step(as_states(state), float(force), plant)[0]
+    return nxt
 
 
 def failed(states: np.ndarray, p: PlantParams = DEFAULT_PLANT) -> np.ndarray:
     """True where the pole has fallen past theta_fail (the episode terminates)."""
-    return np.abs(states[:, 2]) > p.theta_fail
+    fell: np.ndarray = np.abs(states[:, 2]) > p.theta_fail
+    return fell
 
 
 def reference_step(

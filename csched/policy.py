@@ -67,4 +67,5 @@ class SchedulerPolicy(nn.Module):
         }
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+        out: torch.Tensor = self.net(obs)
+        return out

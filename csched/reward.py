@@ -13,7 +13,8 @@ DEFAULT_PREFERENCE = PreferenceParams()
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-z))
+    out: np.ndarray = 1.0 / (1.0 + np.exp(-z))
+    return out
 
 
 def preference_scores(
@@ -40,12 +41,14 @@ def preference_probs(scores: np.ndarray, pref: PreferenceParams = DEFAULT_PREFER
     """q = softmax(scores / temperature), row-wise."""
     z = scores / pref.temperature
     z = np.exp(z - z.max(axis=1, keepdims=True))
-    return z / z.sum(axis=1, keepdims=True)
+    probs: np.ndarray = z / z.sum(axis=1, keepdims=True)
+    return probs
 
 
 def lyapunov(states: np.ndarray, w: RewardWeights = SCHEDULER_WEIGHTS) -> np.ndarray:
     """V = s^T diag(v_diag) s."""
-    return (states**2) @ np.asarray(w.v_diag)
+    v: np.ndarray = (states**2) @ np.asarray(w.v_diag)
+    return v
 
 
 def _gauss(v: np.ndarray, half_width: float) -> np.ndarray:

@@ -50,7 +50,8 @@ class PreferenceScheduler:
         self.plant = plant
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        return np.argmax(preference_scores(states, self.plant), axis=1)
+        picked: np.ndarray = np.argmax(preference_scores(states, self.plant), axis=1)
+        return picked
 
 
 NO_INDEX = -1

@@ -6,9 +6,10 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from csched.errors import InputError, OperationError
 from csched.schedulers import HeldMemory
@@ -71,7 +72,7 @@ class CPolicy:
         self._step_held1 = self._fn("step_held", ctypes.c_int32, _F, ctypes.c_int32, _F)
         self._force1 = self._fn("force", ctypes.c_float, ctypes.c_int32, _F)
 
-    def _load(self, state: np.ndarray) -> Any:
+    def _load(self, state: npt.ArrayLike) -> Any:
         """Copy one state into the reusable float[4] buffer (cheap single-state calls)."""
         values = np.asarray(state, dtype=np.float64).ravel()
         if values.shape != (4,):
@@ -85,7 +86,7 @@ class CPolicy:
         fn = getattr(self.lib, f"{self.prefix}_ffi_{name}")
         fn.restype = restype
         fn.argtypes = argtypes
-        return fn
+        return cast(Callable[..., Any], fn)
 
     def _map(self, name: str, rows: np.ndarray, shape: tuple[int, ...], dtype: type) -> np.ndarray:
         """One C loop `<prefix>_ffi_<name>(rows, n, out)` into a new (n, *shape) array."""
@@ -108,7 +109,7 @@ class CPolicy:
             raise InputError("a force policy selects no controller; use policy_force_batch")
         return self._map("select_batch", _f32(states, 4, "states"), (), np.int64)
 
-    def select_held(self, state: np.ndarray, previous: int) -> int:
+    def select_held(self, state: npt.ArrayLike, previous: int) -> int:
         """Held selection for one state: the argmax, or `previous` (the index this returned last
         period, -1 at the start) while the best logit beats its own by less than the margin."""
         if self._select_held1 is None:

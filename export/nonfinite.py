@@ -53,7 +53,8 @@ def _broken(rows: np.ndarray, index_cols: list[int]) -> np.ndarray:
     rows = np.asarray(rows, np.float64)
     force_cols = [k for k in range(rows.shape[1]) if k not in index_cols]
     indices_ok = (rows[:, index_cols] == NO_INDEX).all(axis=1)
-    return ~(indices_ok & (rows[:, force_cols] == 0.0).all(axis=1))
+    broken: np.ndarray = ~(indices_ok & (rows[:, force_cols] == 0.0).all(axis=1))
+    return broken
 
 
 def violations(rows: np.ndarray, held_rows: np.ndarray | None = None) -> int:

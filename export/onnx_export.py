@@ -21,7 +21,7 @@ from csched.artifact import PolicyArtifact
 from csched.errors import OperationError
 from csched.iofiles import atomic_write_bytes
 from csched.observation import observation_spec
-from csched.params import CONTROLLERS
+from csched.params import CONTROLLERS, PlantParams
 
 from .weights import dense_layers, source_sha256
 
@@ -30,7 +30,9 @@ IR_VERSION = 8
 BATCH = "N"
 
 
-def _obs_nodes(plant, inits: list, nodes: list) -> str:
+def _obs_nodes(
+    plant: PlantParams, inits: list[onnx.TensorProto], nodes: list[onnx.NodeProto]
+) -> str:
     """Append the observation map state -> obs; returns the obs tensor name."""
     inits += [
         numpy_helper.from_array(np.array([0, 1], np.int64), "idx_lin"),

@@ -50,7 +50,8 @@ def output_scale(artifact: PolicyArtifact, obs: np.ndarray) -> np.ndarray:
         h = np.maximum(h, 0.0) if artifact.policy.activation == "relu" else np.tanh(h)
     last = layers[-1]
     terms = np.abs(h) @ np.abs(last.weight.T.astype(np.float64)) + np.abs(last.bias)
-    return np.maximum(1.0, terms.max(axis=1))
+    scale: np.ndarray = np.maximum(1.0, terms.max(axis=1))
+    return scale
 
 
 @dataclass
@@ -82,7 +83,8 @@ class Reference:
         return cls(states, obs, out, scale, ties)
 
     def index(self) -> np.ndarray:
-        return np.argmax(self.outputs, axis=1)
+        picked: np.ndarray = np.argmax(self.outputs, axis=1)
+        return picked
 
     def held(self, margin: float) -> Held:
         """`held_choice` on the float32 outputs for every state x previous in HELD_PREVIOUS."""

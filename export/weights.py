@@ -148,7 +148,8 @@ class NumpyScheduler:
         if self.action_kind == "force":
             return self.plant.f_max * np.tanh(out[:, 0].astype(np.float64))
         if not self.hysteresis:
-            return np.argmax(out, axis=1)
+            picked: np.ndarray = np.argmax(out, axis=1)
+            return picked
         return self.memory.choose(out, self.hysteresis)
 
 

@@ -72,7 +72,8 @@ def logits(artifact: PolicyArtifact, states: np.ndarray) -> np.ndarray:
     """Policy outputs (N, 3) for raw states (N, 4)."""
     with torch.inference_mode():
         obs = torch.from_numpy(c.observe(np.atleast_2d(states), artifact.plant))
-        return artifact.policy(obs).numpy()
+        out: np.ndarray = artifact.policy(obs).numpy()
+        return out
 
 
 def held(artifact: PolicyArtifact, z: np.ndarray, previous: np.ndarray) -> np.ndarray:

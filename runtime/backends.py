@@ -95,7 +95,10 @@ def make_backend(name: str, artifact: PolicyArtifact | str | Path, **options: An
     if name not in _REGISTRY:
         raise ConfigError(f"unknown backend {name!r}; choose from {', '.join(backend_names())}")
     module, cls = _REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)(as_artifact(artifact), **options)
+    backend: Backend = getattr(importlib.import_module(module), cls)(
+        as_artifact(artifact), **options
+    )
+    return backend
 
 
 class TorchBackend(HeldBackend):

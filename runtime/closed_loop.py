@@ -64,7 +64,8 @@ class EpisodeRunner:
     @property
     def state(self) -> np.ndarray:
         """The plant's current state (4,)."""
-        return self.plant.state
+        state: np.ndarray = self.plant.state
+        return state
 
     @property
     def partial_steps(self) -> int:

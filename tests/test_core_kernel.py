@@ -77,6 +77,7 @@ def _assert_same_trajectory(got: c.Trajectory, want: c.Trajectory) -> None:
     if want.returns is None:
         assert got.returns is None
     else:
+        assert got.returns is not None
         np.testing.assert_allclose(got.returns, want.returns, rtol=0, atol=TOL)
 
 
@@ -150,9 +151,13 @@ def test_other_plant_and_gains_are_honoured():
         _assert_same_trajectory(got, want)
     s = ics[3]
     assert np.abs(c.step_one(s, 5.0, heavy) - _numpy(c.step_one, s, 5.0, heavy)).max() <= TOL
-    assert abs(c.controller_force_one(s, 2, gains, heavy) - _numpy(
-        c.controller_force_one, s, 2, gains, heavy
-    )) <= TOL  # fmt: skip
+    assert (
+        abs(
+            c.controller_force_one(s, 2, gains, heavy)
+            - _numpy(c.controller_force_one, s, 2, gains, heavy)
+        )
+        <= TOL
+    )
 
 
 @pytest.mark.parametrize("kind", ["index", "force"])

@@ -15,10 +15,21 @@ from csched.evaluation.cli import main
 from csched.shutdown import Terminated
 
 RESULT_KEYS = {
-    "scheduler", "file", "digest", "episodes", "failures", "fail_rate", "mean_cost",
-    "mean_cost_ci95", "mean_cost_nonfail", "switches_per_episode", "eval_us_per_call",
-    "rollout_s", "per_episode", "per_episode_csv",
-}  # fmt: skip
+    "scheduler",
+    "file",
+    "digest",
+    "episodes",
+    "failures",
+    "fail_rate",
+    "mean_cost",
+    "mean_cost_ci95",
+    "mean_cost_nonfail",
+    "switches_per_episode",
+    "eval_us_per_call",
+    "rollout_s",
+    "per_episode",
+    "per_episode_csv",
+}
 TIMING = ("eval_us_per_call", "rollout_s")
 
 
@@ -181,8 +192,7 @@ def test_keep_trajectories_writes_every_episode(tmp_path):
     ],
     ids=["ctrl-c", "sigterm"],
 )
-def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, stop, status,
-                                                line):  # fmt: skip
+def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, stop, status, line):
     import csched.evaluation.cli as cli
     from csched.evaluation import evaluate_scheduler
 
@@ -207,8 +217,12 @@ def test_a_held_policy_names_its_margin_below_the_table(tmp_path, capsys):
     art.save(tmp_path / "held.pt")
     art.hysteresis = 0.0
     art.save(tmp_path / "plain.pt")
-    assert main([str(tmp_path / "held.pt"), str(tmp_path / "plain.pt"), "--n", "6", "-q",
-                 "--no-timing"]) == 0  # fmt: skip
+    assert (
+        main(
+            [str(tmp_path / "held.pt"), str(tmp_path / "plain.pt"), "--n", "6", "-q", "--no-timing"]
+        )
+        == 0
+    )
     table = capsys.readouterr().out
     assert f"held: {tmp_path / 'held.pt'}, digest " in table and "held selection 0.5" in table
     assert table.count("held selection") == 1  # the memoryless one says nothing

@@ -75,10 +75,21 @@ def test_json_has_exactly_the_issue_shape():
     doc = to_json([r], ics={"source": "hand"})
     (entry,) = doc["results"]
     assert set(entry) == {
-        "scheduler", "file", "digest", "episodes", "failures", "fail_rate", "mean_cost",
-        "mean_cost_ci95", "mean_cost_nonfail", "switches_per_episode", "eval_us_per_call",
-        "rollout_s", "per_episode", "per_episode_csv",
-    }  # fmt: skip
+        "scheduler",
+        "file",
+        "digest",
+        "episodes",
+        "failures",
+        "fail_rate",
+        "mean_cost",
+        "mean_cost_ci95",
+        "mean_cost_nonfail",
+        "switches_per_episode",
+        "eval_us_per_call",
+        "rollout_s",
+        "per_episode",
+        "per_episode_csv",
+    }
     assert entry["per_episode"][1] == {
         "x0": [0.0, 1.0, 1.5, 3.0],
         "failed": True,

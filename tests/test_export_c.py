@@ -181,7 +181,9 @@ def test_header_meets_the_firmware_bar(built, kind):
 
 
 def _macro(text: str, name: str) -> str:
-    return re.search(rf"^#define {name} (\S+)", text, re.M).group(1)
+    found = re.search(rf"^#define {name} (\S+)", text, re.M)
+    assert found, f"no #define {name}"
+    return found.group(1)
 
 
 def test_conventions_period_and_constants_are_stated_and_traceable(built):

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 import csched as c
 from csched import artifact
-from csched.csnn import CostToGoNet, csnn_to_dict
+from csched.csnn import CostToGoNet, CSNNScheduler, csnn_to_dict
 from csched.inputs import dataclass_from_table
 from csched.params import GAIN_RANGES, PLANT_RANGES
 
@@ -167,8 +167,11 @@ def valid_policies(draw: st.DrawFn) -> artifact.PolicyArtifact:
     hidden = draw(st.lists(st.integers(1, 48), max_size=4))
     kind = draw(st.sampled_from(["index", "force"]))
     with torch.device("meta"):  # random weights below: skip the orthogonal init (slow QR)
-        net = c.SchedulerPolicy(hidden=hidden, n_out=3 if kind == "index" else 1,
-                                activation=draw(st.sampled_from(["relu", "tanh"])))  # fmt: skip
+        net = c.SchedulerPolicy(
+            hidden=hidden,
+            n_out=3 if kind == "index" else 1,
+            activation=draw(st.sampled_from(["relu", "tanh"])),
+        )
     seed = draw(st.integers(0, 2**31))
     gen = torch.Generator().manual_seed(seed)
     weights = {k: torch.randn(v.shape, generator=gen) for k, v in net.state_dict().items()}
@@ -183,7 +186,7 @@ def valid_policies(draw: st.DrawFn) -> artifact.PolicyArtifact:
         f.name: _in_range(draw, f.name, GAIN_RANGES, f.default)
         for f in dataclasses.fields(c.ControllerGains)
     }
-    return artifact.PolicyArtifact(net, kind, c.PlantParams(**plant), c.ControllerGains(**gains))  # fmt: skip
+    return artifact.PolicyArtifact(net, kind, c.PlantParams(**plant), c.ControllerGains(**gains))
 
 
 @SETTINGS
@@ -216,6 +219,7 @@ def test_csnn_field_mutated(workdir: Path, path: tuple[str, ...], value: Any) ->
     except c.PolicyFileError as exc:
         assert str(exc).startswith(f"{target}: ")
     else:
+        assert isinstance(sched, CSNNScheduler)
         assert set(np.unique(sched(STATES))) <= {0, 1, 2}
     assert time.perf_counter() - start < LOAD_SECONDS
 

@@ -62,7 +62,9 @@ def policy(tmp_path_factory) -> Path:
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("pil") / "policy.pt"
-    return c.save_policy(path, c.SchedulerPolicy(), trainer={"algorithm": "test-random"}).path
+    saved = c.save_policy(path, c.SchedulerPolicy(), trainer={"algorithm": "test-random"}).path
+    assert saved is not None
+    return saved
 
 
 @pytest.fixture(scope="module")

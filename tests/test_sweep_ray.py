@@ -34,7 +34,7 @@ es = { popsize = 8, ics = 2, box_ics = 2, validation_ics = 20, init = "random", 
 curriculum = { min_steps = 50 }
 [algorithms.ppo]
 sb3 = { n_envs = 1, tensorboard = false, validation_ics = 20, hyperparams = { n_steps = 64, batch_size = 1 } }
-"""  # fmt: skip
+"""
 """Tiny ES trials; PPO refuses batch_size = 1 when it is built: a trial that raises."""
 FOUR = (
     "budget = { generations = 2, timesteps = 2000 }\n"
@@ -115,8 +115,9 @@ def _read(out: Path) -> dict:
     return json.loads((out / "results.json").read_text())
 
 
-def test_four_trials_one_failing_then_a_rerun_keeps_the_finished_ones(tmp_path, ray_address,
-                                                                    capsys):  # fmt: skip
+def test_four_trials_one_failing_then_a_rerun_keeps_the_finished_ones(
+    tmp_path, ray_address, capsys
+):
     sweep = tmp_path / "four.toml"
     sweep.write_text(FOUR)
     out = tmp_path / "out"
@@ -131,8 +132,15 @@ def test_four_trials_one_failing_then_a_rerun_keeps_the_finished_ones(tmp_path, 
     assert len((out / "results.csv").read_text().splitlines()) == 1 + 4
     for row in (rows[0], rows[1], rows[3]):
         trial = out / "trials" / row["trial"]
-        for name in ("policy.pt", "policy.train.csv", "policy.curve.png", "summary.json",
-                     "config.toml", "trial.log", "result.json"):  # fmt: skip
+        for name in (
+            "policy.pt",
+            "policy.train.csv",
+            "policy.curve.png",
+            "summary.json",
+            "config.toml",
+            "trial.log",
+            "result.json",
+        ):
             assert (trial / name).is_file(), (trial, name)
         art = c.load_policy(trial / "policy.pt")
         assert art.trainer["config"]["algorithm"] == row["algorithm"]
@@ -141,7 +149,11 @@ def test_four_trials_one_failing_then_a_rerun_keeps_the_finished_ones(tmp_path, 
         assert row["failures"] == bench["failures"] and 0 <= row["failures"] <= 350
     assert "batch_size" in (out / "trials" / rows[2]["trial"] / "trial.log").read_text()
     assert [(g["configuration"], g["ok"]) for g in _read(out)["configurations"]] == [
-        ("cem", 1), ("cmaes", 1), ("ppo", 0), ("cem-force", 1)]  # fmt: skip
+        ("cem", 1),
+        ("cmaes", 1),
+        ("ppo", 0),
+        ("cem-force", 1),
+    ]
     assert (out / "failures.png").read_bytes()[:4] == b"\x89PNG"
 
     # a re-run keeps the finished trials untouched and runs the failed one again
@@ -294,8 +306,15 @@ def test_training_with_executor_ray_follows_the_same_path(ray_address):
     fitness every generation and the same weights as in-process."""
     runs = {}
     for executor in ("process", "ray"):
-        overrides = {"algorithm": "cem", "es.popsize": 8, "es.ics": 2, "es.box_ics": 2,
-                     "es.validation_ics": 20, "es.init": "random", "es.executor": executor}  # fmt: skip
+        overrides = {
+            "algorithm": "cem",
+            "es.popsize": 8,
+            "es.ics": 2,
+            "es.box_ics": 2,
+            "es.validation_ics": 20,
+            "es.init": "random",
+            "es.executor": executor,
+        }
         trainer = make_trainer(resolve_config(overrides=overrides))
         runs[executor] = trainer.learn(Budget(generations=3))
     keys = ("fitness_mean", "fitness_best", "fitness_elite", "fail_rate")
@@ -309,8 +328,20 @@ def test_csched_eval_executor_ray_gives_the_local_figures(tmp_path, ray_address)
     docs = {}
     for executor in ("local", "ray"):
         target = tmp_path / f"{executor}.json"
-        argv = [str(MODELS / "cem.pt"), "heuristic", "--n", "300", "--chunk", "128", "--no-timing",
-                "-q", "--executor", executor, "--json", str(target)]  # fmt: skip
+        argv = [
+            str(MODELS / "cem.pt"),
+            "heuristic",
+            "--n",
+            "300",
+            "--chunk",
+            "128",
+            "--no-timing",
+            "-q",
+            "--executor",
+            executor,
+            "--json",
+            str(target),
+        ]
         assert eval_main(argv) == 0
         doc = json.loads(target.read_text())
         for result in doc["results"]:

@@ -11,7 +11,9 @@ import pytest
 T = TypeVar("T")
 
 
-def wait_for(predicate: Callable[[], T], timeout_s: float, what: str, poll_s: float = 0.1) -> T:
+def wait_for(
+    predicate: Callable[[], T | None], timeout_s: float, what: str, poll_s: float = 0.1
+) -> T:
     """The first truthy value of `predicate()` within `timeout_s`; else the test fails."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

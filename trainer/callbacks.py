@@ -5,11 +5,14 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tqdm.auto import tqdm
 
 from .budget import Budget
+
+if TYPE_CHECKING:
+    from .base import Trainer
 
 Record = dict[str, Any]
 
@@ -17,14 +20,14 @@ Record = dict[str, Any]
 class Callback:
     """Hooks called by `learn`: start, one record per update (generation, rollout, iteration), end."""
 
-    def on_start(self, trainer: Any) -> None:
+    def on_start(self, trainer: Trainer) -> None:
         """Before the first update."""
 
-    def on_update(self, trainer: Any, record: Record) -> bool:
+    def on_update(self, trainer: Trainer, record: Record) -> bool:
         """After each update; return False to stop training (best-so-far is kept)."""
         return True
 
-    def on_end(self, trainer: Any) -> None:
+    def on_end(self, trainer: Trainer) -> None:
         """After the last update, also after Ctrl-C or SIGTERM."""
 
 
@@ -34,14 +37,14 @@ class CallbackList(Callback):
     def __init__(self, callbacks: Sequence[Callback]) -> None:
         self.callbacks = list(callbacks)
 
-    def on_start(self, trainer: Any) -> None:
+    def on_start(self, trainer: Trainer) -> None:
         for cb in self.callbacks:
             cb.on_start(trainer)
 
-    def on_update(self, trainer: Any, record: Record) -> bool:
+    def on_update(self, trainer: Trainer, record: Record) -> bool:
         return all([cb.on_update(trainer, record) is not False for cb in self.callbacks])
 
-    def on_end(self, trainer: Any) -> None:
+    def on_end(self, trainer: Trainer) -> None:
         for cb in self.callbacks:
             cb.on_end(trainer)
 
@@ -49,14 +52,14 @@ class CallbackList(Callback):
 class FunctionCallback(Callback):
     """Wrap `fn(trainer, record) -> bool | None` (None means go on)."""
 
-    def __init__(self, fn: Callable[[Any, Record], bool | None]) -> None:
+    def __init__(self, fn: Callable[[Trainer, Record], bool | None]) -> None:
         self.fn = fn
 
-    def on_update(self, trainer: Any, record: Record) -> bool:
+    def on_update(self, trainer: Trainer, record: Record) -> bool:
         return self.fn(trainer, record) is not False
 
 
-CallbackLike = Callback | Callable[[Any, Record], bool | None] | Sequence[Callback] | None
+CallbackLike = Callback | Callable[["Trainer", Record], bool | None] | Sequence[Callback] | None
 """What `learn(budget, callback)` accepts: None, a Callback, a list of them, or a function."""
 
 
@@ -97,7 +100,7 @@ class ProgressBar(Callback):
         self._done = 0
         self._t0 = 0.0
 
-    def on_start(self, trainer: Any) -> None:
+    def on_start(self, trainer: Trainer) -> None:
         self._t0 = time.perf_counter()
         self.key = trainer.x_key
         self.score_key = trainer.score_key
@@ -113,7 +116,7 @@ class ProgressBar(Callback):
             dynamic_ncols=True,
         )
 
-    def on_update(self, trainer: Any, record: Record) -> bool:
+    def on_update(self, trainer: Trainer, record: Record) -> bool:
         if self.bar is None or self.key not in record:
             return True
         now = int(record[self.key]) - self._start
@@ -133,6 +136,6 @@ class ProgressBar(Callback):
         self.bar.set_postfix(post, refresh=True)
         return True
 
-    def on_end(self, trainer: Any) -> None:
+    def on_end(self, trainer: Trainer) -> None:
         if self.bar is not None:
             self.bar.close()

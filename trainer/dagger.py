@@ -35,7 +35,7 @@ import csched as c
 from csched.evaluation import OracleScheduler
 from csched.evaluation.oracle import FAILS_ABOVE
 
-from .base import NetworkTrainer
+from .base import NetworkTrainer, Trainer
 from .budget import Budget
 from .callbacks import Callback, CallbackLike, as_callback
 from .config import TrainConfig, resolve_config
@@ -321,7 +321,7 @@ class DAggerTrainer(NetworkTrainer):
         es = ESTrainer(es_config, copy.deepcopy(self.policy), None, self.plant, self.gains)
         base = self.iteration
 
-        def relay(trainer: ESTrainer, record: dict[str, Any]) -> bool:
+        def relay(trainer: Trainer, record: dict[str, Any]) -> bool:
             self.iteration = base + int(record["generation"])
             row: dict[str, Any] = {"iteration": self.iteration, "driver": "cem",
                                    "elapsed_s": self.elapsed_s + time.perf_counter() - t0}  # fmt: skip

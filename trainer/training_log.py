@@ -7,11 +7,14 @@ import csv
 import math
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from csched.iofiles import atomic_path
 
 from .callbacks import Callback, Record
+
+if TYPE_CHECKING:
+    from .base import Trainer
 
 
 class TrainingLog(Callback):
@@ -43,7 +46,7 @@ class TrainingLog(Callback):
         self._pending: Record | None = None
         self._stack: ExitStack | None = None
 
-    def on_start(self, trainer: Any) -> None:
+    def on_start(self, trainer: Trainer) -> None:
         self.fields = list(trainer.log_fields)
         self.x_key = trainer.x_key
         self.curve_keys = list(trainer.curve_keys)
@@ -66,10 +69,13 @@ class TrainingLog(Callback):
             return []
         with self.earlier.open(newline="", errors="replace") as fh:
             rows = list(csv.DictReader(fh))
-        return [r for r in rows
-                if isinstance(x := _number(r.get(self.x_key)), int | float) and x <= upto]  # fmt: skip
+        return [
+            r
+            for r in rows
+            if isinstance(x := _number(r.get(self.x_key)), int | float) and x <= upto
+        ]
 
-    def on_update(self, trainer: Any, record: Record) -> bool:
+    def on_update(self, trainer: Trainer, record: Record) -> bool:
         pending = self._pending
         if pending is not None and pending.get(self.x_key) == record.get(self.x_key):
             pending.update(record)
@@ -85,7 +91,7 @@ class TrainingLog(Callback):
             self._fh.flush()
         self._pending = None
 
-    def on_end(self, trainer: Any) -> None:
+    def on_end(self, trainer: Trainer) -> None:
         self._write_pending()
         if self.commit_on_end:
             self.commit()

@@ -125,7 +125,9 @@ def _decode(frame_id: int, data: bytes) -> dict[str, Any]:
     data = bytes(data)
     if data[0] != frame_crc(frame_id, data):
         raise FrameError("crc", f"{msg.name} frame fails its CRC-8 check")
-    values = msg.decode(data, decode_choices=False, allow_truncated=False, allow_excess=False)
+    values: dict[str, Any] = msg.decode(
+        data, decode_choices=False, allow_truncated=False, allow_excess=False
+    )
     for sig in msg.signals:
         value = values[sig.name]
         if not sig.minimum <= value <= sig.maximum:
@@ -254,7 +256,8 @@ def quantise(states: np.ndarray) -> np.ndarray:
     """
     arr = np.asarray(states, dtype=np.float64)
     scales = np.array([s.scale for s in state_signals()])
-    return np.round(arr / scales) * scales + 0.0
+    quantised: np.ndarray = np.round(arr / scales) * scales + 0.0
+    return quantised
 
 
 class QuantisedScheduler:
