@@ -24,9 +24,9 @@ from csched.export.cache import (
     CompileCache,
     check_private_dir,
     default_cache_dir,
-    sha256_file,
 )
 from csched.export.cli import main
+from csched.iofiles import sha256_file
 
 NOBODY = 65534
 

@@ -15,7 +15,7 @@ from collections.abc import Generator
 from contextlib import ExitStack, closing
 from dataclasses import replace
 from pathlib import Path
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from ..runstate import TEMP_PREFIX, RunState
 from .board import LOOPBACK, booted
 from .build import build_firmware
 from .target import scheduler_stats
+
+if TYPE_CHECKING:
+    from csched.artifact import PolicyArtifact
 
 BACKEND = "pil"
 TOOLS_HINT = "apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
@@ -74,7 +77,7 @@ def pil_episodes(
             run.save()
         else:
             work = Path(work_dir)
-        firmware = build_firmware(report.artifact, work)
+        firmware = build_firmware(cast("PolicyArtifact", report.artifact), work)
         board, boot = stack.enter_context(booted(firmware, run, report.options.start_timeout_s))
         report.options = replace(report.options, bus=board.bus)
         try:
