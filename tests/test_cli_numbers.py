@@ -1,11 +1,13 @@
-"""Every numeric flag of every command refuses NaN and ±inf in the parser: one
-`csched-<verb>: error: argument FLAG: ...` line and exit 2, before any work (the flags are read
-from each command's own parser, so a new flag with a plain `float` type fails here)."""
+"""Every numeric flag of every command (the console scripts in pyproject) refuses NaN and ±inf
+in the parser: one `csched-<verb>: error: argument FLAG: ...` line and exit 2, before any work
+(the flags are read from each command's own parser, so a new plain-`float` flag fails here)."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -16,7 +18,9 @@ COMMANDS = {
     "csched-run": "csched.runtime.cli",
     "csched-sil": "csched.firmware_sim.cli",
     "csched-sweep": "csched.trainer.sweep.cli",
+    "csched-node": "csched.firmware_sim.node_cli",
 }
+PYPROJECT = Path(__file__).resolve().parents[1] / "pyproject.toml"
 NUMBER_TYPES = {"number", "integer", "float", "int"}
 """`type` names of numeric flags: the bounded types of `csched.cli` and the plain builtins."""
 NON_FINITE = ["nan", "inf", "-inf"]
@@ -34,7 +38,9 @@ def _numeric_flags(module: str) -> list[str]:
 CASES = [(prog, flag) for prog, module in COMMANDS.items() for flag in _numeric_flags(module)]
 
 
-def test_every_command_has_numeric_flags_found():
+def test_every_command_is_covered_and_has_numeric_flags_found():
+    scripts = tomllib.loads(PYPROJECT.read_text())["project"]["scripts"]
+    assert set(COMMANDS) == set(scripts), set(scripts) ^ set(COMMANDS)
     found = {prog for prog, _ in CASES}
     assert found == set(COMMANDS), set(COMMANDS) - found
 

@@ -9,27 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_eval_metrics import RESULT_KEYS
 
 import csched as c
 from csched.evaluation.cli import main
 from csched.shutdown import Terminated
 
-RESULT_KEYS = {
-    "scheduler",
-    "file",
-    "digest",
-    "episodes",
-    "failures",
-    "fail_rate",
-    "mean_cost",
-    "mean_cost_ci95",
-    "mean_cost_nonfail",
-    "switches_per_episode",
-    "eval_us_per_call",
-    "rollout_s",
-    "per_episode",
-    "per_episode_csv",
-}
 TIMING = ("eval_us_per_call", "rollout_s")
 
 

@@ -10,6 +10,24 @@ import pytest
 import csched as c
 from csched.evaluation import AUTHORS_COST, EvalResult, format_table, result_dict, to_json
 
+RESULT_KEYS = {
+    "scheduler",
+    "file",
+    "digest",
+    "episodes",
+    "failures",
+    "fail_rate",
+    "mean_cost",
+    "mean_cost_ci95",
+    "mean_cost_nonfail",
+    "switches_per_episode",
+    "eval_us_per_call",
+    "rollout_s",
+    "per_episode",
+    "per_episode_csv",
+}
+"""The fields of each result in the JSON report (csched-eval --json)."""
+
 
 def hand_trajectory() -> c.Trajectory:
     """Two 2-step episodes: #0 runs both steps (one switch), #1 fails in its first step."""
@@ -74,22 +92,7 @@ def test_json_has_exactly_the_issue_shape():
     r = result_of(hand_trajectory())
     doc = to_json([r], ics={"source": "hand"})
     (entry,) = doc["results"]
-    assert set(entry) == {
-        "scheduler",
-        "file",
-        "digest",
-        "episodes",
-        "failures",
-        "fail_rate",
-        "mean_cost",
-        "mean_cost_ci95",
-        "mean_cost_nonfail",
-        "switches_per_episode",
-        "eval_us_per_call",
-        "rollout_s",
-        "per_episode",
-        "per_episode_csv",
-    }
+    assert set(entry) == RESULT_KEYS
     assert entry["per_episode"][1] == {
         "x0": [0.0, 1.0, 1.5, 3.0],
         "failed": True,

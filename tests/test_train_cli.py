@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -23,11 +24,15 @@ from csched.trainer.cli import main
 from csched.trainer.config import ALGORITHMS
 from csched.trainer.summary import beats, verdict
 
-ES_TINY = ["--generations", "1", "--popsize", "4", "--ics", "2", "--box-ics", "0", "--min-steps",
-           "20", "--validation-ics", "2", "--validate-every", "0", "--init", "random"]  # fmt: skip
+ES_TINY = shlex.split(
+    "--generations 1 --popsize 4 --ics 2 --box-ics 0 --min-steps 20 --validation-ics 2 "
+    "--validate-every 0 --init random"
+)
 SB3_TINY = ["--timesteps", "48", "--n-envs", "2", "--no-tensorboard"]
-DAGGER_TINY = ["--generations", "1", "--rollouts", "2", "--label-every", "100", "--first", "net",
-               "--epochs", "1", "--validation-ics", "2", "--label-horizon", "50"]  # fmt: skip
+DAGGER_TINY = shlex.split(
+    "--generations 1 --rollouts 2 --label-every 100 --first net --epochs 1 --validation-ics 2 "
+    "--label-horizon 50"
+)
 PPO_SMALL = ["--hyperparam", "n_steps=8", "--hyperparam", "batch_size=16"]
 TINY = {
     "cem": ES_TINY,
@@ -47,8 +52,20 @@ TINY = {
 def test_every_algorithm_trains_saves_and_logs(algo, tmp_path, capsys):
     out = tmp_path / f"{algo}.pt"
     t0 = time.monotonic()
-    rc = main([algo, "--out", str(out), "--seed", "3", "--no-progress", "--no-eval", "--json", "-",
-               *TINY[algo]])  # fmt: skip
+    rc = main(
+        [
+            algo,
+            "--out",
+            str(out),
+            "--seed",
+            "3",
+            "--no-progress",
+            "--no-eval",
+            "--json",
+            "-",
+            *TINY[algo],
+        ]
+    )
     wall = time.monotonic() - t0
     assert rc == 0
     printed = capsys.readouterr()
@@ -81,8 +98,21 @@ def test_every_algorithm_trains_saves_and_logs(algo, tmp_path, capsys):
 
 def test_summary_table_and_json_match_the_logged_row_of_the_kept_candidate(tmp_path, capsys):
     out, doc = tmp_path / "cem.pt", tmp_path / "summary.json"
-    argv = ["cem", "--out", str(out), "--no-progress", "--json", str(doc), *ES_TINY,
-            "--generations", "3", "--validate-every", "2", "--validation-ics", "8"]  # fmt: skip
+    argv = [
+        "cem",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--json",
+        str(doc),
+        *ES_TINY,
+        "--generations",
+        "3",
+        "--validate-every",
+        "2",
+        "--validation-ics",
+        "8",
+    ]
     assert main(argv) == 0
     table = capsys.readouterr().out
     summary = json.loads(doc.read_text())
@@ -109,8 +139,10 @@ def test_verdict_on_equal_failures_names_the_costs_that_decide_it():
 
     bench = {"policy": row(51, 159.32), "vf": row(55, 173.94), "heuristic": row(51, 160.37)}
     bench |= {f"beats_{k}": beats(bench["policy"], bench[k]) for k in ("vf", "heuristic")}
-    assert verdict(bench) == ("beats VF alone (51 < 55 failures); beats the heuristic "
-                              "(51 = 51 failures, mean J 159.32 < 160.37)")  # fmt: skip
+    assert verdict(bench) == (
+        "beats VF alone (51 < 55 failures); beats the heuristic "
+        "(51 = 51 failures, mean J 159.32 < 160.37)"
+    )
     bench["heuristic"] = row(51, 150.0)
     bench["beats_heuristic"] = beats(bench["policy"], bench["heuristic"])
     assert verdict(bench).endswith(
@@ -207,8 +239,9 @@ def test_output_paths_are_checked_before_anything_heavy_is_imported(tmp_path):
             f"rc = main(['cem', '--generations', '1', '--out', {str(out)!r}]); "
             "print(rc, 'torch' in sys.modules)"
         )
-        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             timeout=120)  # fmt: skip
+        res = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+        )
         assert res.stdout.split() == ["2", "False"], res.stderr
         assert res.stderr.count("\n") == 1 and "--out" in res.stderr
 
@@ -217,8 +250,19 @@ def test_resume_continues_counts(tmp_path, capsys):
     first = tmp_path / "a.pt"
     assert main(["cem", "--out", str(first), "--no-progress", "--no-eval", *ES_TINY]) == 0
     second = tmp_path / "b.pt"
-    rc = main(["cem", "--out", str(second), "--resume", str(first), "--std0", "0.01",
-               "--no-progress", "--no-eval"])  # fmt: skip
+    rc = main(
+        [
+            "cem",
+            "--out",
+            str(second),
+            "--resume",
+            str(first),
+            "--std0",
+            "0.01",
+            "--no-progress",
+            "--no-eval",
+        ]
+    )
     assert rc == 0
     assert "resuming with es.std0 = 0.01 (was 0.05)" in capsys.readouterr().err
     a, b = c.load_policy(first), c.load_policy(second)
@@ -237,16 +281,39 @@ def test_a_model_made_before_configs_were_recorded_resumes_with_flags(tmp_path, 
     err = capsys.readouterr().err
     assert "records no training config" in err and "configs/" in err
     out = tmp_path / "more.pt"
-    assert main(["cem", "--resume", str(shipped), "--out", str(out), "--no-progress", "--no-eval",
-                 *ES_TINY]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "cem",
+                "--resume",
+                str(shipped),
+                "--out",
+                str(out),
+                "--no-progress",
+                "--no-eval",
+                *ES_TINY,
+            ]
+        )
+        == 0
+    )
     art = c.load_policy(out)
     assert art.trainer["resumed_from"] == c.load_policy(shipped).sha256
     assert art.trainer["generations"] == c.load_policy(shipped).trainer["generations"] + 1
 
 
 def test_resume_refuses_a_force_policy_for_an_index_trainer(force_policy_file, tmp_path, capsys):
-    rc = main(["cem", "--generations", "1", "--resume", str(force_policy_file),
-               "--out", str(tmp_path / "x.pt"), "--no-progress"])  # fmt: skip
+    rc = main(
+        [
+            "cem",
+            "--generations",
+            "1",
+            "--resume",
+            str(force_policy_file),
+            "--out",
+            str(tmp_path / "x.pt"),
+            "--no-progress",
+        ]
+    )
     assert rc == 2 and "cannot continue it" in capsys.readouterr().err
 
 
@@ -264,14 +331,23 @@ def _logging_run(flags: list[str], out, output: int) -> subprocess.Popen:
     """A long `csched-train cem` writing `out`, once its log holds a few generations (stdout and
     stderr go to `output`); killed if that does not come."""
     argv = ["cem", "--out", str(out), "--no-progress", *flags, "--generations", "100000"]
-    proc = subprocess.Popen([sys.executable, "-c", "from csched.trainer.cli import main; "
-                             f"raise SystemExit(main({argv!r}))"], stdout=output, stderr=output,
-                            text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"from csched.trainer.cli import main; raise SystemExit(main({argv!r}))",
+        ],
+        stdout=output,
+        stderr=output,
+        text=True,
+    )
 
     def logged() -> bool:
         assert proc.poll() is None, "the training ended early"
-        return any(p.name.startswith(f".{out.stem}.train.csv") and p.stat().st_size > 400
-                   for p in out.parent.iterdir())  # fmt: skip
+        return any(
+            p.name.startswith(f".{out.stem}.train.csv") and p.stat().st_size > 400
+            for p in out.parent.iterdir()
+        )
 
     try:
         wait_for(logged, 120, "a few logged generations")
@@ -310,8 +386,10 @@ def test_hidden_widths_reach_the_artifact_export_and_the_c_header(tmp_path, caps
     from csched.export import generate_c_header
 
     out = tmp_path / "small.pt"
-    assert main(["cem", "--hidden", "8,8", "--out", str(out), "--no-progress", "--no-eval",
-                 *ES_TINY]) == 0  # fmt: skip
+    assert (
+        main(["cem", "--hidden", "8,8", "--out", str(out), "--no-progress", "--no-eval", *ES_TINY])
+        == 0
+    )
     art = c.load_policy(out)
     assert art.policy.architecture["hidden"] == [8, 8]
     assert art.trainer["config"]["hidden"] == [8, 8]

@@ -23,17 +23,30 @@ from csched.trainer.strategy import AskTellStrategy
 
 def es_config(algorithm: str = "cem", seed: int = 0, **sections: dict) -> TrainConfig:
     """A small ES config: random init, 3 radius ICs, short episodes, no validation."""
-    es = {"ics": 3, "box_ics": 0, "init": "random", "validate_every": 0, "validation_ics": 0,
-          "popsize": 8, **sections.pop("es", {})}  # fmt: skip
+    es = {
+        "ics": 3,
+        "box_ics": 0,
+        "init": "random",
+        "validate_every": 0,
+        "validation_ics": 0,
+        "popsize": 8,
+        **sections.pop("es", {}),
+    }
     cur = {"start": 0.02, "min_steps": 60, "full_length_at": 1.0, **sections.pop("curriculum", {})}
-    return resolve_config(overrides={"algorithm": algorithm, "seed": seed, "es": es,
-                                     "curriculum": cur, **sections})  # fmt: skip
+    return resolve_config(
+        overrides={"algorithm": algorithm, "seed": seed, "es": es, "curriculum": cur, **sections}
+    )
 
 
 def _thetas(p: int, seed: int = 0) -> np.ndarray:
     torch.manual_seed(seed)
-    return np.stack([get_flat(c.SchedulerPolicy()) + 0.3 * np.random.default_rng(i).standard_normal(
-        get_flat(c.SchedulerPolicy()).size) for i in range(p)])  # fmt: skip
+    return np.stack(
+        [
+            get_flat(c.SchedulerPolicy())
+            + 0.3 * np.random.default_rng(i).standard_normal(get_flat(c.SchedulerPolicy()).size)
+            for i in range(p)
+        ]
+    )
 
 
 def test_population_scheduler_matches_each_individual_policy():
@@ -157,8 +170,9 @@ def test_fitness_improves_over_the_first_generations(strategy):
 def test_tiny_cem_beats_its_random_initial_policy_on_easy_ics():
     easy = c.radius_ics(12, 0.3, np.random.default_rng(5))
     es = {"popsize": 16, "std0": 0.3, "extra_noise": 1e-3, "ics": 6}
-    tr = ESTrainer(es_config(seed=1, es=es, curriculum={"start": 0.3, "step": 0.0,
-                                                          "min_steps": 150}))  # fmt: skip
+    tr = ESTrainer(
+        es_config(seed=1, es=es, curriculum={"start": 0.3, "step": 0.0, "min_steps": 150})
+    )
     torch.manual_seed(1)  # the trainer's own seeded initial policy
     init_policy = c.SchedulerPolicy()
     initial = c.rollout(
@@ -203,8 +217,9 @@ def test_the_kept_candidate_is_a_validated_logged_one_and_resume_continues(tmp_p
     assert row[prefix + "cost"] == info["selected"]["val_cost"]
     path = tr.save(tmp_path / "p.pt")
     assert c.load_policy(path).trainer["config"] == cfg.to_dict()
-    resumed = ESTrainer.load(path, es_config(es={"std0": 0.05, "validate_every": 2,
-                                                 "validation_ics": 4}))  # fmt: skip
+    resumed = ESTrainer.load(
+        path, es_config(es={"std0": 0.05, "validate_every": 2, "validation_ics": 4})
+    )
     back = c.load_policy(path)
     np.testing.assert_allclose(resumed.strategy.mean, get_flat(back.policy))
     assert resumed.resume_changes == {"es.std0": (0.3, 0.05)}
