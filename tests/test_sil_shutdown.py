@@ -21,8 +21,9 @@ import csched as c
 from csched.firmware_sim import RunState, SilOptions, reap_dead_runs, run_sil
 from csched.firmware_sim.cli import main
 from csched.firmware_sim.netns import namespaces
-from csched.firmware_sim.runstate import alive, start_time, state_dir
+from csched.firmware_sim.runstate import state_dir
 from csched.runtime.can import make_config
+from csched.scratch import alive, start_time
 from csched.shutdown import Terminated, deferred_signals, signals_as_exceptions
 
 ROOT = hasattr(os, "geteuid") and os.geteuid() == 0

@@ -8,6 +8,8 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +19,8 @@ from waiting import wait_for
 
 import csched as c
 from csched.evaluation.cli import main as eval_main
-from csched.evaluation.ray_executor import connect, ray_module
+from csched.evaluation.ray_executor import RAY_SCRATCH, connect, ray_module
+from csched.scratch import scratch_dirs
 from csched.trainer.budget import Budget
 from csched.trainer.cem import CEM
 from csched.trainer.config import resolve_config
@@ -25,6 +28,7 @@ from csched.trainer.factory import make_trainer
 from csched.trainer.population import PopulationEvaluator, get_flat
 from csched.trainer.sections import ESSettings
 from csched.trainer.sweep.cli import main as sweep_main
+from csched.trainer.sweep.trial import SCRATCH
 
 pytestmark = pytest.mark.slow
 MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -112,6 +116,23 @@ def test_the_local_instance_listens_on_loopback_only(ray_address):
     assert addresses and addresses <= LOOPBACK_HEX, addresses
 
 
+def test_the_local_instance_keeps_its_files_in_a_scratch_dir_and_runs_no_ui(ray_address):
+    """Ray starts its API-server process (dashboard.py) and a dashboard agent unconditionally;
+    with include_dashboard=False the server serves no UI and loads only the usage-statistics
+    module, which RAY_USAGE_STATS_ENABLED=0 silences. The session files live in a scratch dir
+    of this process (`csched.scratch`), not /tmp/ray, and go with the session."""
+    mine = [path for path, owner, _ in scratch_dirs(RAY_SCRATCH, Path(tempfile.gettempdir()))
+            if owner == os.getpid()]  # fmt: skip
+    assert len(mine) == 1 and any(mine[0].glob("session_*")), mine
+    commands = [_cmdline(p) for p in _descendants(os.getpid())]
+    servers = [cmd for cmd in commands if "ray/dashboard/dashboard.py" in cmd]
+    assert servers, commands
+    for cmd in servers:
+        assert "--disable-frontend" in cmd and "--modules-to-load=UsageStatsHead" in cmd, cmd
+        assert f"--temp-dir={mine[0]}" in cmd and "--host=127.0.0.1" in cmd, cmd
+    assert os.environ["RAY_USAGE_STATS_ENABLED"] == "0"
+
+
 def _read(out: Path) -> dict:
     return json.loads((out / "results.json").read_text())
 
@@ -195,9 +216,9 @@ def _generations_logged(pid: int) -> int:
         return 0
 
 
-def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -> None:
+def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -> int:
     """SIGKILL the Ray worker running the trial whose id starts with `prefix`, once it has
-    logged a generation: a kill in training, not at start-up."""
+    logged a generation (a kill in training, not at start-up); its pid."""
     pid = _running_trial(prefix, proc, deadline_s)
 
     def training() -> bool:
@@ -206,27 +227,44 @@ def _kill_trial_worker(prefix: str, proc: subprocess.Popen, deadline_s: float) -
 
     wait_for(training, deadline_s, f"trial {prefix} to log a generation", poll_s=0.2)
     os.kill(pid, signal.SIGKILL)
+    return pid
 
 
-def _long_sweep(tmp_path: Path, ray_address: str) -> tuple[subprocess.Popen, Path]:
-    """A `csched-sweep` driver of the LONG sweep joining the module's instance, and its --out."""
+def _trial_dirs_of(pid: int) -> list[Path]:
+    """The trial directories worker `pid` made in the temp dir (none once the sweep is over)."""
+    where = Path(tempfile.gettempdir())
+    return [path for path, owner, _ in scratch_dirs(SCRATCH, where) if owner == pid]
+
+
+def _long_sweep(tmp_path: Path, ray_address: str, head: str = "") -> tuple[subprocess.Popen, Path]:
+    """A `csched-sweep` driver of the LONG sweep (after `head`, top-level keys) joining the
+    module's instance, and its --out."""
     sweep = tmp_path / "long.toml"
-    sweep.write_text(LONG)
+    sweep.write_text(head + LONG)
     out = tmp_path / "out"
     script = Path(sys.executable).with_name("csched-sweep")
     cmd = [str(script), str(sweep), "--out", str(out), "--address", ray_address, "--no-progress"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), out
 
 
-def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, ray_address):
-    proc, out = _long_sweep(tmp_path, ray_address)
+def _driven(
+    proc: subprocess.Popen, act: Callable[[subprocess.Popen], int], timeout_s: float
+) -> tuple[int, str, str]:
+    """`act(proc)` (it returns the trial worker's pid), then the driver's end: (the pid, stdout,
+    stderr). The driver is killed if the test fails first."""
     try:
-        _kill_trial_worker("cem-", proc, deadline_s=300)
-        stdout, stderr = proc.communicate(timeout=300)
+        worker = act(proc)
+        stdout, stderr = proc.communicate(timeout=timeout_s)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return worker, stdout, stderr
+
+
+def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, ray_address):
+    proc, out = _long_sweep(tmp_path, ray_address)
+    worker, stdout, stderr = _driven(proc, lambda p: _kill_trial_worker("cem-", p, 300), 300)
     assert proc.returncode == 1, stderr
     doc = _read(out)
     assert doc["ray"]["address"] == ray_address
@@ -235,6 +273,16 @@ def test_a_killed_trial_is_reported_by_a_driver_joining_with_address(tmp_path, r
     assert f"failed: {row['trial']}: killed: " in stdout and "Traceback" not in stderr
     recorded = json.loads((out / "trials" / row["trial"] / "result.json").read_text())
     assert recorded["status"] == "failed"  # recorded, and run again by the next run
+    assert _trial_dirs_of(worker) == []  # the driver removed what the killed worker left
+
+
+def test_a_trial_past_its_timeout_leaves_no_directory(tmp_path, ray_address):
+    proc, out = _long_sweep(tmp_path, ray_address, head='timeout = "90s"\n')
+    worker, _, stderr = _driven(proc, lambda p: _running_trial("cem-", p, 300), 300)
+    assert proc.returncode == 1, stderr
+    (row,) = _read(out)["trials"]
+    assert row["error"] == "killed: ran past the timeout of 90 s", row
+    assert _trial_dirs_of(worker) == []
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
@@ -242,14 +290,13 @@ def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray
     """Ctrl-C, or a batch system's SIGTERM at its time limit, on the driver: the running trial is
     cancelled, the results are written with it as interrupted, and the exit status is 128 + sig."""
     proc, out = _long_sweep(tmp_path, ray_address)
-    try:
-        _running_trial("cem-", proc, 300)
-        os.kill(proc.pid, sig)
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+
+    def stop(p: subprocess.Popen) -> int:
+        worker = _running_trial("cem-", p, 300)
+        os.kill(p.pid, sig)
+        return worker
+
+    worker, _, stderr = _driven(proc, stop, 120)
     assert proc.returncode == 128 + sig, stderr
     how = "interrupted" if sig == signal.SIGINT else "terminated"
     assert stderr.strip().splitlines()[-1] == (
@@ -262,6 +309,7 @@ def test_a_stopped_sweep_cancels_its_trials_and_writes_what_it_has(tmp_path, ray
     assert doc["interrupted"] is True and doc["stopped_by"] == signal.Signals(sig).name
     assert [r["status"] for r in doc["trials"]] == ["interrupted"]
     wait_for(lambda: not _trial_workers("cem-"), 60, "the cancelled trial's worker to end")
+    assert _trial_dirs_of(worker) == []  # removed by the driver on its way out
 
 
 def _generation() -> tuple[np.ndarray, np.ndarray, dict]:

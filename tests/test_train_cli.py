@@ -9,6 +9,7 @@ import json
 import os
 import shlex
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -28,11 +29,12 @@ ES_TINY = shlex.split(
     "--generations 1 --popsize 4 --ics 2 --box-ics 0 --min-steps 20 --validation-ics 2 "
     "--validate-every 0 --init random"
 )
-SB3_TINY = ["--timesteps", "48", "--n-envs", "2", "--no-tensorboard"]
+SB3_TINY = shlex.split("--timesteps 48 --n-envs 2 --no-tensorboard")
 DAGGER_TINY = shlex.split(
     "--generations 1 --rollouts 2 --label-every 100 --first net --epochs 1 --validation-ics 2 "
     "--label-horizon 50"
 )
+QUIET = ["--no-progress", "--no-eval"]
 PPO_SMALL = ["--hyperparam", "n_steps=8", "--hyperparam", "batch_size=16"]
 TINY = {
     "cem": ES_TINY,
@@ -52,20 +54,7 @@ TINY = {
 def test_every_algorithm_trains_saves_and_logs(algo, tmp_path, capsys):
     out = tmp_path / f"{algo}.pt"
     t0 = time.monotonic()
-    rc = main(
-        [
-            algo,
-            "--out",
-            str(out),
-            "--seed",
-            "3",
-            "--no-progress",
-            "--no-eval",
-            "--json",
-            "-",
-            *TINY[algo],
-        ]
-    )
+    rc = main([algo, "--out", str(out), "--seed", "3", *QUIET, "--json", "-", *TINY[algo]])
     wall = time.monotonic() - t0
     assert rc == 0
     printed = capsys.readouterr()
@@ -98,21 +87,8 @@ def test_every_algorithm_trains_saves_and_logs(algo, tmp_path, capsys):
 
 def test_summary_table_and_json_match_the_logged_row_of_the_kept_candidate(tmp_path, capsys):
     out, doc = tmp_path / "cem.pt", tmp_path / "summary.json"
-    argv = [
-        "cem",
-        "--out",
-        str(out),
-        "--no-progress",
-        "--json",
-        str(doc),
-        *ES_TINY,
-        "--generations",
-        "3",
-        "--validate-every",
-        "2",
-        "--validation-ics",
-        "8",
-    ]
+    more = shlex.split("--generations 3 --validate-every 2 --validation-ics 8")
+    argv = ["cem", "--out", str(out), "--no-progress", "--json", str(doc), *ES_TINY, *more]
     assert main(argv) == 0
     table = capsys.readouterr().out
     summary = json.loads(doc.read_text())
@@ -190,7 +166,8 @@ def test_presets_and_defaults(capsys):
         (["cem"], "needs --budget"),
         (["cem", "--budget", "soon"], "bad duration"),
         (["cem", "--budget", "5"], "has no unit: give 5s, 5m or 5h"),
-        (["cem", "--std0", "0"], "--std0: must be a finite number > 0"),
+        (["cem", "--budget", "5"], "has no unit: give 5s, 5m or 5h"),
+        (["cem", "--std0", "nan"], "--std0: must be a finite number > 0"),
         (["cem", "--seed", "-1"], "--seed: must be an integer >= 0"),
         (["cem", "--generations", "0"], "--generations: must be an integer >= 1"),
         (["cem", "--hidden", "16,x"], "--hidden: must be 1 to 8 comma-separated layer widths"),
@@ -246,23 +223,34 @@ def test_output_paths_are_checked_before_anything_heavy_is_imported(tmp_path):
         assert res.stderr.count("\n") == 1 and "--out" in res.stderr
 
 
+@pytest.mark.parametrize("address", ["closed", "garbage"])
+def test_executor_ray_checks_ray_address_before_any_work(tmp_path, address):
+    """A dead or malformed RAY_ADDRESS is one line and exit 2 before torch (or Ray) is imported,
+    as fast as the command starts; loopback only."""
+    if address == "closed":
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            address = f"127.0.0.1:{s.getsockname()[1]}"
+    out = tmp_path / "p.pt"
+    code = (
+        "import sys; from csched.trainer.cli import main; "
+        f"rc = main(['cem', '--executor', 'ray', '--workers', '2', '--out', {str(out)!r}]); "
+        "print(rc, 'torch' in sys.modules, 'ray' in sys.modules)"
+    )
+    env = {**os.environ, "RAY_ADDRESS": address}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=120)  # fmt: skip
+    assert res.stdout.split() == ["2", "False", "False"], res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"csched-train: error: RAY_ADDRESS={address}: ")
+    assert not out.exists()
+
+
 def test_resume_continues_counts(tmp_path, capsys):
     first = tmp_path / "a.pt"
     assert main(["cem", "--out", str(first), "--no-progress", "--no-eval", *ES_TINY]) == 0
     second = tmp_path / "b.pt"
-    rc = main(
-        [
-            "cem",
-            "--out",
-            str(second),
-            "--resume",
-            str(first),
-            "--std0",
-            "0.01",
-            "--no-progress",
-            "--no-eval",
-        ]
-    )
+    rc = main(["cem", "--out", str(second), "--resume", str(first), "--std0", "0.01", *QUIET])
     assert rc == 0
     assert "resuming with es.std0 = 0.01 (was 0.05)" in capsys.readouterr().err
     a, b = c.load_policy(first), c.load_policy(second)
@@ -281,21 +269,7 @@ def test_a_model_made_before_configs_were_recorded_resumes_with_flags(tmp_path, 
     err = capsys.readouterr().err
     assert "records no training config" in err and "configs/" in err
     out = tmp_path / "more.pt"
-    assert (
-        main(
-            [
-                "cem",
-                "--resume",
-                str(shipped),
-                "--out",
-                str(out),
-                "--no-progress",
-                "--no-eval",
-                *ES_TINY,
-            ]
-        )
-        == 0
-    )
+    assert main(["cem", "--resume", str(shipped), "--out", str(out), *QUIET, *ES_TINY]) == 0
     art = c.load_policy(out)
     assert art.trainer["resumed_from"] == c.load_policy(shipped).sha256
     assert art.trainer["generations"] == c.load_policy(shipped).trainer["generations"] + 1
@@ -386,10 +360,7 @@ def test_hidden_widths_reach_the_artifact_export_and_the_c_header(tmp_path, caps
     from csched.export import generate_c_header
 
     out = tmp_path / "small.pt"
-    assert (
-        main(["cem", "--hidden", "8,8", "--out", str(out), "--no-progress", "--no-eval", *ES_TINY])
-        == 0
-    )
+    assert main(["cem", "--hidden", "8,8", "--out", str(out), *QUIET, *ES_TINY]) == 0
     art = c.load_policy(out)
     assert art.policy.architecture["hidden"] == [8, 8]
     assert art.trainer["config"]["hidden"] == [8, 8]
