@@ -88,7 +88,7 @@ class Bundle:
 
     @property
     def int8(self) -> bool:
-        return self.manifest["numbers"] == "int8"
+        return bool(self.manifest["numbers"] == "int8")
 
     @property
     def digest(self) -> str:

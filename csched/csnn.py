@@ -21,12 +21,10 @@ from torch import nn
 from .controllers import DEFAULT_GAINS
 from .errors import ConfigError
 from .initial import RADIUS_SCALE
-from .limits import net_parameter_count
+from .limits import MAX_PARAMETERS, MAX_WIDTH, net_parameter_count
 from .params import CONTROLLERS, ControllerGains, PlantParams, params_to_dict
 from .plant import DEFAULT_PLANT, as_states
 from .policyfile import (
-    MAX_PARAMETERS,
-    MAX_WIDTH,
     Checker,
     FileFormat,
     PolicyFile,
@@ -65,7 +63,8 @@ class CostToGoNet(nn.Module):
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         z = states / self.scale
-        return (self.body(z) + self.skip(z))[:, 0]
+        cost: torch.Tensor = (self.body(z) + self.skip(z))[:, 0]
+        return cost
 
 
 class CSNNScheduler:
@@ -105,7 +104,8 @@ class CSNNScheduler:
         return torch.stack([net(x) for net in self.nets], dim=1).double().numpy()
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        return np.argmin(self.costs(states), axis=1)
+        costs: np.ndarray = np.argmin(self.costs(states), axis=1)
+        return costs
 
 
 def net_shapes(hidden: int) -> dict[str, tuple[int, ...]]:

@@ -14,7 +14,8 @@ from csched.iofiles import atomic_write_text
 from csched.observation import OBS_MAP_ID, OBS_NAMES
 from csched.params import CONTROLLERS
 
-from .cgen import DEFAULT_PREFIX, c_array, c_int, check_prefix
+from .cgen import DEFAULT_PREFIX as DEFAULT_PREFIX  # the header's default prefix, shown here
+from .cgen import c_array, c_int, check_prefix
 from .kernel_table import choose_variant
 from .kernels import Kernel, Variant, blocked_weights
 from .model import ExportModel, as_model

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import onnxruntime as ort
@@ -15,6 +16,9 @@ from csched.bundle import Bundle
 from csched.errors import OperationError
 
 from .backends import HeldBackend, PolicySource, StateLike, held_index
+
+if TYPE_CHECKING:
+    from csched.artifact import PolicyArtifact
 
 
 def single_thread_session(model_path: str | Path) -> ort.InferenceSession:
@@ -46,7 +50,7 @@ class OnnxBackend(HeldBackend):
             return
         from csched.export import export_onnx
 
-        artifact = source
+        artifact = cast("PolicyArtifact", source)  # a PolicySource that is not a Bundle
         if work_dir is None:
             with tempfile.TemporaryDirectory(prefix="csched-onnx-") as tmp:
                 self.session = single_thread_session(

@@ -126,7 +126,8 @@ def make_backend(name: str, source: PolicySource | str | Path, **options: Any) -
     if name not in _REGISTRY:
         raise ConfigError(f"unknown backend {name!r}; choose from {', '.join(backend_names())}")
     module, cls = _REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)(as_source(source), **options)
+    backend: Backend = getattr(importlib.import_module(module), cls)(as_source(source), **options)
+    return backend
 
 
 class TorchBackend(HeldBackend):

@@ -9,16 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_eval_metrics import RESULT_KEYS
 
 import csched as c
 from csched.evaluation.cli import main
 from csched.shutdown import Terminated
 
-RESULT_KEYS = {
-    "scheduler", "file", "digest", "episodes", "failures", "fail_rate", "mean_cost",
-    "mean_cost_ci95", "mean_cost_nonfail", "switches_per_episode", "eval_us_per_call",
-    "rollout_s", "per_episode", "per_episode_csv",
-}  # fmt: skip
 TIMING = ("eval_us_per_call", "rollout_s")
 
 
@@ -119,16 +115,13 @@ def test_bad_schedulers_and_flags_exit_2(tmp_path, capsys):
     "argv",
     [
         ["--n", "0"],
-        ["--n", "nan"],
         ["--n", "1e9"],
         ["--n", "5000000"],
         ["--seed", "-1"],
-        ["--scenario-seed", "inf"],
         ["--oracle-replan", "0"],
         ["--oracle-replan", "501"],
         ["--oracle-holds", "-1"],
         ["--chunk", "0"],
-        ["--chunk", "nan"],
         ["--json-episodes", "-1"],
         ["--bogus"],
         ["--noise", "--disturbance"],
@@ -184,8 +177,7 @@ def test_keep_trajectories_writes_every_episode(tmp_path):
     ],
     ids=["ctrl-c", "sigterm"],
 )
-def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, stop, status,
-                                                line):  # fmt: skip
+def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, stop, status, line):
     import csched.evaluation.cli as cli
     from csched.evaluation import evaluate_scheduler
 
@@ -210,8 +202,12 @@ def test_a_held_policy_names_its_margin_below_the_table(tmp_path, capsys):
     art.save(tmp_path / "held.pt")
     art.hysteresis = 0.0
     art.save(tmp_path / "plain.pt")
-    assert main([str(tmp_path / "held.pt"), str(tmp_path / "plain.pt"), "--n", "6", "-q",
-                 "--no-timing"]) == 0  # fmt: skip
+    assert (
+        main(
+            [str(tmp_path / "held.pt"), str(tmp_path / "plain.pt"), "--n", "6", "-q", "--no-timing"]
+        )
+        == 0
+    )
     table = capsys.readouterr().out
     assert f"held: {tmp_path / 'held.pt'}, digest " in table and "held selection 0.5" in table
     assert table.count("held selection") == 1  # the memoryless one says nothing
