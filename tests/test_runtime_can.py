@@ -9,6 +9,7 @@ import socket
 import threading
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 from vcan import needs_vcan
 
@@ -95,6 +96,9 @@ class Lqr:
     def select(self, state) -> int:
         return c.LQR
 
+    def reset(self) -> None:
+        pass
+
 
 def test_a_port_over_slcan_carries_state_and_index(hub):
     exchange_state_and_index(make_config("slcan", f"socket://127.0.0.1:{hub.port}"))
@@ -110,7 +114,7 @@ def exchange_state_and_index(cfg: BusConfig) -> None:
     plant, sched = open_port(cfg, (INDEX_ID,)), open_port(cfg, (STATE_ID,))
     try:
         node = SchedulerNode(sched, Lqr())
-        assert plant.send(STATE_ID, encode_state(7, [0.1, 0.0, 0.2, 0.0]))
+        assert plant.send(STATE_ID, encode_state(7, np.array([0.1, 0.0, 0.2, 0.0])))
         msg = sched.recv(5.0)
         assert msg is not None and msg.arbitration_id == STATE_ID
         node.handle(msg)

@@ -224,7 +224,7 @@ def test_scheduler_node_answers_newer_counters_only_and_resyncs_on_episode():
     node = SchedulerNode(sink, Recorder())
 
     def state(counter: int, x: float) -> None:
-        node.handle(frame(f.STATE_ID, f.encode_state(counter, [x, 0.0, 0.0, 0.0])))
+        node.handle(frame(f.STATE_ID, f.encode_state(counter, np.array([x, 0.0, 0.0, 0.0]))))
 
     for counter, x in ((14, 0.1), (14, 0.2), (7, 0.3), (15, 0.4), (7, 0.5), (0, 0.6)):
         state(counter, x)  # 14 first; repeat; 7 behind; 1 ahead; 8 ahead; 9 ahead = 7 behind
