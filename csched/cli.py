@@ -7,7 +7,7 @@
 - `ArgumentParser`: usage errors as one line, exit 2.
 - argparse value types that refuse NaN, inf and out-of-range numbers in the parser itself
   (`finite_float`, `int_in`), so a bad flag is one line and exit 2 before any work starts.
-- Output paths checked before any work (`output_file`, `output_dir`), and one meaning of
+- Input and output paths checked before any work (`input_file`, `output_file`, `output_dir`), and one meaning of
   `--json PATH` everywhere (`add_json_option`, `write_json`; `-` is stdout, and then the table
   goes to stderr: `text_output`).
 """
@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
 from .errors import ConfigError, CschedError
+from .inputs import open_regular_file
 from .iofiles import atomic_write_text, json_safe
 from .shutdown import Terminated, signals_as_exceptions, stopped_by
 
@@ -94,7 +95,12 @@ sweep = _entry_point("csched-sweep", "csched.trainer.sweep.cli")
 
 class ArgumentParser(argparse.ArgumentParser):
     """argparse whose usage errors (unknown flag, bad value) are one `prog: error: ...` line and
-    exit 2 through `run_cli`, like every other error, instead of the usage text."""
+    exit 2 through `run_cli`, like every other error, instead of the usage text. Long options
+    are never abbreviated (`--ic` is not `--ics`): a typo is an error, not another flag."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         raise ConfigError(message)
@@ -161,6 +167,17 @@ def finite_float(
 def int_in(low: int | None = None, high: int | None = None) -> Callable[[str], int]:
     """An argparse `type`: an integer within [low, high]."""
     return _bounded(int, "an integer", "an integer", low, high, False, False)
+
+
+def input_file(path: str | Path, what: str) -> Path:
+    """Check, before any work, that `path` is a regular file that can be opened (a missing
+    file, a directory, a pipe or a device is refused); its contents are checked when read."""
+
+    def refuse(target: Path, reason: str) -> CschedError:
+        return ConfigError(f"{what} {target}: {reason}")
+
+    with open_regular_file(path, sys.maxsize, refuse):
+        return Path(path)
 
 
 def output_file(path: str | Path, flag: str) -> Path:

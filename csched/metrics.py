@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from .params import CostParams
 from .rollout import Trajectory
@@ -51,8 +50,21 @@ def mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
     mean = float(values.mean()) if n else math.nan
     if n < 2:
         return mean, mean, mean
+    from scipy import stats  # seconds to import: only when a CI is computed
+
     half = float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
     return mean, mean - half, mean + half
+
+
+def format_mean_ci(mean: float, lo: float, hi: float, signed: bool = False) -> str:
+    """`123.0 [87.6, 158.5]`: four significant digits on the largest of the three (at least
+    one decimal), all with the same decimals so they read as one figure; `signed`: `+12.3`."""
+    if not all(math.isfinite(v) for v in (mean, lo, hi)):
+        return "-" if not math.isfinite(mean) else f"{mean:.4g}"
+    largest = max(abs(mean), abs(lo), abs(hi))
+    magnitude = math.floor(math.log10(largest)) if largest else 0
+    spec = f"{'+' if signed else ''}.{max(1, 3 - magnitude)}f"
+    return f"{mean:{spec}} [{lo:{spec}}, {hi:{spec}}]"
 
 
 @dataclass

@@ -3,16 +3,18 @@
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
-import torch
 
 from .errors import ConfigError
 from .observation import observe
 from .params import CONTROLLERS, PlantParams
 from .plant import DEFAULT_PLANT
 from .reward import preference_scores
+
+if TYPE_CHECKING:
+    import torch
 
 
 @runtime_checkable
@@ -136,9 +138,11 @@ class PolicyScheduler:
         """Forget the last indices: the next call starts every episode from the plain argmax."""
         self.memory.reset()
 
-    @torch.no_grad()
     def __call__(self, states: np.ndarray) -> np.ndarray:
-        out = self.policy(torch.from_numpy(observe(states, self.plant)))
+        import torch  # here, so the schedulers without a network (and their users) need no torch
+
+        with torch.no_grad():
+            out = self.policy(torch.from_numpy(observe(states, self.plant)))
         if self.action_kind == "force":
             return (self.plant.f_max * torch.tanh(out[:, 0])).double().numpy()
         if not self.hysteresis:

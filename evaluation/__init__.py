@@ -7,63 +7,11 @@ installs a trainer.
 
     results = evaluate(load_schedulers(["vf", "heuristic", "models/cem.pt"]), c.benchmark_ics())
     print(format_table(results))
+
+Names load on first use (lazy_loader, from the list in `__init__.pyi`), so a command's
+argument check imports no torch, onnxruntime or numba.
 """
 
-from csched.metrics import summarize_episodes
+import lazy_loader
 
-from .benchmark import (
-    AUTHORS_COST,
-    DEFAULT_CHUNK,
-    EpisodeLog,
-    EvalResult,
-    Perturbation,
-    Rows,
-    eval_time_us,
-    evaluate,
-    evaluate_scheduler,
-    reference_trajectory,
-    rollout_chunks,
-)
-from .loading import BUILTINS, LoadedScheduler, load_scheduler, load_schedulers
-from .oracle import OracleScheduler
-from .reports import (
-    PER_EPISODE_JSON_MAX,
-    episodes_csv_path,
-    format_table,
-    result_dict,
-    to_json,
-    write_episodes_csv,
-)
-from .scenarios import AccelNoise, ForcePulses, disturbance_study, noise_study
-from .trajectory_files import TrajectoryWriter
-
-__all__ = [
-    "AUTHORS_COST",
-    "BUILTINS",
-    "DEFAULT_CHUNK",
-    "PER_EPISODE_JSON_MAX",
-    "AccelNoise",
-    "EpisodeLog",
-    "EvalResult",
-    "ForcePulses",
-    "LoadedScheduler",
-    "OracleScheduler",
-    "Perturbation",
-    "Rows",
-    "TrajectoryWriter",
-    "disturbance_study",
-    "episodes_csv_path",
-    "eval_time_us",
-    "evaluate",
-    "evaluate_scheduler",
-    "format_table",
-    "load_scheduler",
-    "load_schedulers",
-    "noise_study",
-    "reference_trajectory",
-    "result_dict",
-    "rollout_chunks",
-    "summarize_episodes",
-    "to_json",
-    "write_episodes_csv",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -20,22 +20,19 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 import csched as c
 from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST, summarize_episodes
+from csched.progress import progress_bar
 from csched.schedulers import reset_memory
 
 from .loading import LoadedScheduler
+from .options import DEFAULT_CHUNK
 from .oracle import OracleScheduler
 
 AUTHORS_COST = c.CostParams(T=0.001)
 """The authors' scripts summed the stage cost with T = 0.001 per 10 ms row: shown beside ours."""
-
-DEFAULT_CHUNK = 1024
-"""Episodes per rollout: about 20 MB of trajectory at a time, large enough that each vectorised
-step amortises its Python overhead (the 350-IC benchmark is one chunk)."""
 
 Rows = Callable[[int, int], np.ndarray]
 """Rows [start, stop) of a per-episode perturbation, made on demand for one chunk."""
@@ -250,14 +247,7 @@ def evaluate_scheduler(
     ics = c.as_states(ics)
     log = EpisodeLog(len(ics), cost)
     kept: list[c.Trajectory] = []
-    bar = tqdm(
-        total=len(ics),
-        desc=sched.name,
-        unit="ep",
-        unit_scale=True,
-        leave=False,
-        disable=not progress,
-    )
+    bar = progress_bar(len(ics), sched.name, "ep", progress, unit_scale=True, leave=False)
     t0 = time.perf_counter()
     with bar, one_torch_thread():
         chunks = rollout_chunks(

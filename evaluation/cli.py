@@ -7,33 +7,22 @@ scheduler's per-episode CSV is written as it finishes, the JSON and plots at the
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
-from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
-from typing import Any, TextIO
-
-import numpy as np
 
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
-from csched.shutdown import signal_of
 
-from . import scenarios
-from .benchmark import DEFAULT_CHUNK, EvalResult, reference_trajectory
-from .loading import BUILTINS, LoadedScheduler, load_schedulers
-from .ray_executor import add_executor_options, evaluator
-from .reports import (
+from .options import (
+    BUILTIN_NAMES,
+    DEFAULT_CHUNK,
     PER_EPISODE_JSON_MAX,
-    episodes_csv_path,
-    file_stem,
-    format_table,
-    summary_dict,
-    to_json,
-    write_episodes_csv,
+    SCENARIO_SEED,
+    add_executor_options,
+    check_executor,
+    check_spec,
 )
-from .trajectory_files import TrajectoryWriter
 
 PROG = "csched-eval"
 MAX_ICS = 4_000_000
@@ -48,7 +37,7 @@ def _parser() -> argparse.ArgumentParser:
         prog=PROG,
         description="Benchmark controller schedulers on the docs/model.md §8 initial conditions "
         "(350 ICs, 5 s each): failures, cost J with 95 % CI, switches, evaluation time.",
-        epilog=f"Built-ins: {', '.join(BUILTINS)}. Without --ics the ICs are "
+        epilog=f"Built-ins: {', '.join(BUILTIN_NAMES)}. Without --ics the ICs are "
         f"c.benchmark_ics(N, SEED), default seed {c.BENCHMARK_SEED}: the same set for everyone.",
     )
     ap.add_argument(
@@ -107,8 +96,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--scenario-seed",
         type=SEED,
-        default=scenarios.SCENARIO_SEED,
-        help=f"seed of the noise / pulses (default {scenarios.SCENARIO_SEED})",
+        default=SCENARIO_SEED,
+        help=f"seed of the noise / pulses (default {SCENARIO_SEED})",
     )
     ap.add_argument(
         "--oracle-replan",
@@ -123,153 +112,42 @@ def _parser() -> argparse.ArgumentParser:
         help="oracle: longest hold candidate, in replan units (default 3, at most 50)",
     )
     add_executor_options(ap)  # --executor local|ray, --address (ray imported only if asked)
+    ap.add_argument(
+        "--compare",
+        action="store_true",
+        help="compare every pair of schedulers on the same ICs: the ICs one holds and the other "
+        "loses, McNemar's exact p on them, a bootstrap 95 %% CI of the J difference",
+    )
     ap.add_argument("--no-timing", action="store_true", help="skip the per-call timing")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     return ap
 
 
-def _scenario(args: argparse.Namespace) -> scenarios.Scenario | None:
-    """The perturbed benchmark asked for, or None for the plain one."""
-    return scenarios.NOISE if args.noise else scenarios.DISTURBANCE if args.disturbance else None
-
-
-def _ics(
-    args: argparse.Namespace, scenario: scenarios.Scenario | None
-) -> tuple[np.ndarray, dict[str, Any]]:
-    """The IC set and a description of where it came from."""
+def check_arguments(args: argparse.Namespace) -> None:
+    """Every check that needs no benchmark code: output paths, flag combinations, scheduler
+    names and files, the IC file (so a mistake is one line before torch loads)."""
+    cli.check_json_option(args.json)
+    if args.out is not None:
+        cli.output_dir(args.out, "--out")
+    elif args.keep_trajectories:
+        raise ConfigError("--keep-trajectories writes under --out DIR: give one")
+    if args.ics is not None and (args.n is not None or args.seed is not None):
+        raise ConfigError("--ics excludes --n and --seed")
+    check_executor(args)
+    if args.compare and len(args.schedulers) < 2:
+        raise ConfigError("--compare needs at least two schedulers")
+    for spec in args.schedulers:
+        check_spec(spec)
     if args.ics is not None:
-        if args.n is not None or args.seed is not None:
-            raise ConfigError("--ics excludes --n and --seed")
-        return c.load_ics(args.ics), {"source": str(args.ics)}
-    n = c.BENCHMARK_N if args.n is None else args.n
-    seed = c.BENCHMARK_SEED if args.seed is None else args.seed
-    if scenario is not None:
-        return scenario.ics(n, seed), {"source": scenario.ics_source, "n": n, "seed": seed}
-    return c.benchmark_ics(n, seed), {"source": "benchmark", "n": n, "seed": seed}
-
-
-def _trajectory_writer(
-    out: Path | None, name: str, ics: np.ndarray
-) -> AbstractContextManager[TrajectoryWriter | None]:
-    """A writer of `name`'s trajectories under `out`, or nothing when they are not kept."""
-    if out is None:
-        return nullcontext(None)
-    directory = out / f"trajectories_{file_stem(name)}"
-    return TrajectoryWriter(directory, ics, c.DEFAULT_PLANT.episode_steps)
-
-
-class Run:
-    """One `csched-eval` invocation: checked outputs, the schedulers, and what is done so far."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        self.args = args
-        self.json = cli.check_json_option(args.json)
-        self.out = None if args.out is None else cli.output_dir(args.out, "--out")
-        if args.keep_trajectories and self.out is None:
-            raise ConfigError("--keep-trajectories writes under --out DIR: give one")
-        self.scenario = _scenario(args)
-        self.ics, self.ic_meta = _ics(args, self.scenario)
-        self.evaluate_one = evaluator(args)  # evaluate_scheduler, or its Ray variant
-        self.progress = not args.quiet
-        oracle = {"replan": args.oracle_replan, "holds": args.oracle_holds}
-        self.loaded = load_schedulers(args.schedulers, {**oracle, "progress": self.progress})
-        n = len(self.ics)
-        self.perturb = self.scenario.perturbation(n, args.scenario_seed) if self.scenario else {}
-        self.clean: list[EvalResult] | None = [] if self.scenario else None
-        self.results: list[EvalResult] = []
-        self.table: TextIO = cli.text_output(self.json)
-        if self.out is not None:
-            try:
-                self.out.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise ConfigError(f"--out {self.out}: cannot create ({exc.strerror})") from exc
-
-    def evaluate(self, entry: LoadedScheduler) -> None:
-        """Clean run (for a scenario), the run itself, and its per-episode files."""
-        kw: dict[str, Any] = {"progress": self.progress, "chunk_size": self.args.chunk}
-        if self.clean is not None:
-            self.clean.append(self.evaluate_one(entry, self.ics, timing=False, **kw))
-        keep = self.out if self.args.keep_trajectories else None
-        with _trajectory_writer(keep, entry.name, self.ics) as writer:
-            result = self.evaluate_one(
-                entry,
-                self.ics,
-                timing=not self.args.no_timing,
-                on_chunk=None if writer is None else writer.write,
-                **kw,
-                **self.perturb,
-            )
-        if self.out is not None:
-            write_episodes_csv(result, episodes_csv_path(self.out, result.scheduler))
-        self.results.append(result)
-
-    def title(self) -> str:
-        text = f"{len(self.ics)} ICs from {self.ic_meta['source']}"
-        if self.scenario:
-            text += f", scenario {self.scenario.name} (seed {self.args.scenario_seed})"
-        if len(self.results) < len(self.loaded):
-            text += f" (interrupted: {len(self.results)} of {len(self.loaded)} schedulers)"
-        return text
-
-    def report(self) -> None:
-        """The table of the schedulers done, and the JSON document of them."""
-        clean = None if self.clean is None else self.clean[: len(self.results)]
-        print(self.title(), file=self.table)
-        print(format_table(self.results, clean), file=self.table, flush=True)
-        meta: dict[str, Any] = {"ics": self.ic_meta}
-        if len(self.results) < len(self.loaded):
-            meta["interrupted"] = True
-        if self.scenario is not None and clean is not None:
-            meta["scenario"] = {
-                "name": self.scenario.name,
-                "seed": self.args.scenario_seed,
-                "clean": [summary_dict(r) for r in clean],
-                "cost_change_pct": {
-                    p.scheduler: scenarios.cost_change_pct(q, p)
-                    for q, p in zip(clean, self.results, strict=True)
-                },
-            }
-        doc = to_json(
-            self.results, max_episodes=self.args.json_episodes, episodes_dir=self.out, **meta
-        )
-        cli.write_json(self.json, doc)
-
-    def plots(self) -> None:
-        """The reference trajectory and ICs-by-outcome per scheduler, one cost histogram for all."""
-        from . import plots
-
-        if self.out is None:
-            return
-        for r, entry in zip(self.results, self.loaded, strict=True):
-            stem = file_stem(r.scheduler)
-            ref = reference_trajectory(entry)
-            plots.plot_reference(r.scheduler, ref, self.out / f"reference_{stem}.png")
-            plots.plot_ics(r, self.out / f"ics_{stem}.png")
-        plots.plot_costs(self.results, self.out / "costs.png")
+        c.load_ics(args.ics)
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    run = Run(_parser().parse_args(argv))
-    for entry in run.loaded:
-        if getattr(entry.scheduler, "plant", c.DEFAULT_PLANT) != c.DEFAULT_PLANT:
-            print(
-                f"{PROG}: note: {entry.name} was made for another plant; the benchmark runs "
-                "the plant of docs/model.md",
-                file=sys.stderr,
-            )
-    try:
-        for entry in run.loaded:
-            run.evaluate(entry)
-    except BaseException as exc:  # Ctrl-C or SIGTERM (or Ray's re-wrap of either)
-        if run.results and signal_of(exc) is not None:  # keep what is done: table and JSON
-            run.report()
-        raise
-    run.report()
-    run.plots()
-    written = [str(p) for p in (run.json, run.out) if p is not None and p != cli.STDOUT]
-    if written:
-        print(f"wrote {', '.join(written)}", file=sys.stderr)
-    return 0
+    args = _parser().parse_args(argv)
+    check_arguments(args)
+    from .command import execute  # torch, numba and the benchmark load from here on
+
+    return execute(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

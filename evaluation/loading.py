@@ -16,15 +16,22 @@ import csched as c
 from csched.artifact import load_policy_file
 from csched.errors import ConfigError
 
+from .options import BUILTIN_NAMES, check_spec
 from .oracle import OracleScheduler
 
-BUILTINS: dict[str, Callable[[], c.Scheduler]] = {
-    "sm": lambda: c.ConstantScheduler(c.SM),
-    "vf": lambda: c.ConstantScheduler(c.VF),
-    "lqr": lambda: c.ConstantScheduler(c.LQR),
-    "heuristic": c.PreferenceScheduler,
-    "oracle": OracleScheduler,
-}
+BUILTINS: dict[str, Callable[[], c.Scheduler]] = dict(
+    zip(
+        BUILTIN_NAMES,
+        (
+            lambda: c.ConstantScheduler(c.SM),
+            lambda: c.ConstantScheduler(c.VF),
+            lambda: c.ConstantScheduler(c.LQR),
+            c.PreferenceScheduler,
+            OracleScheduler,
+        ),
+        strict=True,
+    )
+)
 """Built-in scheduler names -> factories."""
 
 
@@ -60,11 +67,8 @@ def load_scheduler(spec: str, oracle: dict[str, Any] | None = None) -> LoadedSch
         return LoadedScheduler(OracleScheduler(**(oracle or {})), spec)
     if key in BUILTINS:
         return LoadedScheduler(BUILTINS[key](), spec)
+    check_spec(spec)
     path = Path(spec)
-    if not path.exists():
-        raise ConfigError(
-            f"{spec!r} is neither a built-in scheduler ({', '.join(BUILTINS)}) nor an existing file"
-        )
     loaded = load_policy_file(path)
     sched = loaded if isinstance(loaded, c.CSNNScheduler) else loaded.scheduler()
     return LoadedScheduler(sched, spec, path, loaded.digest or None)

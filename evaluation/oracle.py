@@ -13,14 +13,18 @@ noise and disturbances of the actual rollout are unknown to it, like to any sche
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from tqdm import tqdm
 
 import csched as c
 from csched import kernel
 from csched.errors import ConfigError
 from csched.metrics import DEFAULT_COST
+from csched.progress import progress_bar
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 BASE_POLICIES = ("heuristic", "vf", "lqr")
 """Base policies the oracle may finish a plan with."""
@@ -119,7 +123,7 @@ class OracleScheduler:
         steps = self.plant.episode_steps
         if self._bar is None:
             total = sum(range(steps, 0, -self.replan))
-            self._bar = tqdm(total=total, desc="oracle", unit="step", leave=False)
+            self._bar = progress_bar(total, "oracle", "step", leave=False)
         self._bar.update(steps - self._k)
         if self._bar.n >= self._bar.total:
             self._bar.close()

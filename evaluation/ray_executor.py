@@ -27,6 +27,7 @@ import numpy as np
 import csched as c
 from csched.errors import ConfigError, OperationError
 from csched.metrics import DEFAULT_COST
+from csched.progress import progress_bar
 from csched.shutdown import keeping_termination_handlers
 
 from .benchmark import (
@@ -42,7 +43,6 @@ from .benchmark import (
 )
 from .loading import LoadedScheduler
 
-EXECUTORS = ("local", "ray")
 LOOPBACK = "127.0.0.1"
 LOCAL_NAMES = (LOOPBACK, "localhost", "::1")
 REACH_TIMEOUT_S = 5.0
@@ -228,7 +228,6 @@ def evaluate_scheduler_ray(
 
     Per-call timing is measured here, on the driver. Trajectories are not brought back: use
     the local executor for --keep-trajectories."""
-    from tqdm import tqdm
 
     loaded = LoadedScheduler.of(entry)
     sched = loaded.scheduler
@@ -244,8 +243,7 @@ def evaluate_scheduler_ray(
     shared = (f_ref, noise_ref, cost, chunk_size, plant, gains)
     blocks = [(a, min(a + size, len(ics))) for a in range(0, len(ics), size)]
     pending = [task.remote(sched_ref, ics_ref, a, b, *shared) for a, b in blocks]
-    bar = tqdm(total=len(ics), desc=sched.name, unit="ep", unit_scale=True, leave=False,
-               disable=not progress)  # fmt: skip
+    bar = progress_bar(len(ics), sched.name, "ep", progress, unit_scale=True, leave=False)
     try:
         with bar:
             while pending:
@@ -269,34 +267,14 @@ def _first_line(exc: BaseException) -> str:
     return text[-1] if text else type(exc).__name__
 
 
-# --- the csched-eval options ----------------------------------------------------------------
-def add_executor_options(parser: argparse.ArgumentParser) -> None:
-    """`--executor local|ray` and `--address` for `csched-eval`."""
-    parser.add_argument(
-        "--executor",
-        choices=EXECUTORS,
-        default="local",
-        help="local (default): this process; ray: the ICs in blocks across a Ray cluster "
-        "(--address, RAY_ADDRESS, else a local instance on this machine's cores)",
-    )
-    parser.add_argument(
-        "--address",
-        metavar="ADDR",
-        help="the Ray cluster to join with --executor ray (host:port; default RAY_ADDRESS)",
-    )
-
-
+# --- the csched-eval executor ----------------------------------------------------------------
 Evaluator = Callable[..., EvalResult]
 
 
 def evaluator(args: argparse.Namespace) -> Evaluator:
     """`evaluate_scheduler`, or its Ray variant, for the parsed `csched-eval` arguments."""
     if args.executor == "local":
-        if args.address:
-            raise ConfigError("--address needs --executor ray")
         return evaluate_scheduler
-    if args.keep_trajectories:
-        raise ConfigError("--keep-trajectories writes trajectories locally: drop --executor ray")
 
     def run(entry: Any, ics: np.ndarray, *, on_chunk: Any = None, **kw: Any) -> EvalResult:
         assert on_chunk is None  # only trajectory writers consume chunks, refused above

@@ -16,12 +16,10 @@ from typing import Any, TextIO
 import csched as c
 from csched.errors import OperationError
 from csched.iofiles import atomic_path
+from csched.metrics import format_mean_ci
 
 from .benchmark import AUTHORS_COST, EvalResult
-
-PER_EPISODE_JSON_MAX = 10_000
-"""Per-episode rows in the JSON up to this many episodes a scheduler (about 1.3 MB); beyond it
-`per_episode` is null and `per_episode_csv` names the CSV that has them all."""
+from .options import PER_EPISODE_JSON_MAX
 
 CSV_HEADER = "x,dx,theta,dtheta,failed,steps,cost,raw_cost,cost_T0001,switches"
 CSV_BLOCK = 8192
@@ -157,7 +155,7 @@ def format_table(
             r.scheduler,
             f"{s.failures}/{s.episodes}",
             f"{100 * s.fail_rate:.1f}",
-            f"{_g(s.mean_cost)} [{_g(lo)}, {_g(hi)}]",
+            format_mean_ci(s.mean_cost, lo, hi),
             _g(s.mean_cost_nonfail),
             _g(r.authors.mean_cost),
             f"{s.switches_per_episode:.1f}",

@@ -17,6 +17,7 @@ import csched as c
 
 from .benchmark import EvalResult, Perturbation, evaluate
 from .loading import LoadedScheduler
+from .options import SCENARIO_SEED
 
 NEAR_ORIGIN_FRACTION = 0.1
 """Noise-study ICs: uniform in this fraction of the benchmark box (|θ| <= 0.05 rad, ...)."""
@@ -26,8 +27,6 @@ NOISE_AMPLITUDE = (10.0, 20.0)
 
 PULSE_MAX_FORCE = 4.0  # N
 PULSE_DURATION = (0.1, 0.3)  # s
-SCENARIO_SEED = 1
-"""Default seed of the noise and the pulses (the ICs have their own)."""
 
 
 def near_origin_ics(n: int = c.BENCHMARK_N, seed: int = c.BENCHMARK_SEED) -> np.ndarray:

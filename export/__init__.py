@@ -28,50 +28,11 @@ Stable API (other packages build on it; signatures do not change):
 - `run_on_target(header, states, prefix) -> TargetRun`, `target_size(header, prefix,
   entry="step_held")`: Cortex-M4F indices, outputs, held indices, NaN/inf probe results,
   instructions per select, step and step_held, flash, stack
+
+Names load on first use (lazy_loader, from the list in `__init__.pyi`), so a command's
+argument check imports no torch, onnxruntime or numba.
 """
 
-from .cache import CompileCache, default_cache_dir
-from .cbuild import build_shared
-from .cgen import check_prefix
-from .cheader import (
-    DEFAULT_PREFIX,
-    HEADER_FORMAT_VERSION,
-    NO_INDEX,
-    generate_c_header,
-    write_c_header,
-)
-from .cortexm import TargetRun, TargetSize, run_on_target, target_size
-from .cpolicy import CPolicy, CScheduler
-from .onnx_export import OPSET, build_onnx, export_onnx
-from .pipeline import ExportResult, export_policy
-from .reports import VerifySummary
-from .verify import verify
-from .weights import NumpyScheduler, dense_layers, quantise
+import lazy_loader
 
-__all__ = [
-    "DEFAULT_PREFIX",
-    "HEADER_FORMAT_VERSION",
-    "NO_INDEX",
-    "OPSET",
-    "CPolicy",
-    "CScheduler",
-    "CompileCache",
-    "ExportResult",
-    "NumpyScheduler",
-    "TargetRun",
-    "TargetSize",
-    "VerifySummary",
-    "build_onnx",
-    "build_shared",
-    "check_prefix",
-    "default_cache_dir",
-    "dense_layers",
-    "export_onnx",
-    "export_policy",
-    "generate_c_header",
-    "quantise",
-    "run_on_target",
-    "target_size",
-    "verify",
-    "write_c_header",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

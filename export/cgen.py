@@ -139,6 +139,10 @@ C_RESERVED = frozenset(
 """C99 and C++ keywords plus names a header must not shadow."""
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+FORMATS = ("c", "onnx", "all")
+"""What `csched-export --to` writes: the C header, the ONNX model, or both."""
+DEFAULT_PREFIX = "csched_policy"
+"""The C prefix and file stem when the user gives none."""
 MAX_PREFIX = 31
 """C99 guarantees 31 significant characters for external identifiers; stay inside that."""
 

@@ -14,14 +14,13 @@ from csched.iofiles import atomic_write_text
 from csched.observation import OBS_MAP_ID, OBS_NAMES
 from csched.params import CONTROLLERS
 
-from .cgen import c_array, c_int, check_prefix
+from .cgen import DEFAULT_PREFIX, c_array, c_int, check_prefix
 from .render import render
 from .weights import Dense, dense_layers, source_sha256
 
 HEADER_FORMAT_VERSION = 2
 """Version of the generated C API; bump when a function or macro changes meaning."""
 
-DEFAULT_PREFIX = "csched_policy"
 NO_INDEX = -1
 """What `<prefix>_step` returns for a force policy or a non-finite state (no controller)."""
 

@@ -13,10 +13,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from csched import cli
-from csched.artifact import load_policy
 
-from .cheader import DEFAULT_PREFIX
-from .pipeline import FORMATS, export_policy
+from .cgen import DEFAULT_PREFIX, FORMATS, check_prefix
 from .states import N_STATES
 
 PROG = "csched-export"
@@ -65,6 +63,12 @@ def _main(argv: Sequence[str] | None) -> int:
     args = _parser().parse_args(argv)
     out_dir = cli.output_dir(args.out_dir, "-o")
     json_target = cli.check_json_option(args.json)
+    check_prefix(args.name)
+    cli.input_file(args.policy, "policy file")
+    from csched.artifact import load_policy  # torch, onnx and the compilers load from here on
+
+    from .pipeline import export_policy
+
     artifact = load_policy(args.policy)
     result = export_policy(
         artifact,
@@ -82,11 +86,11 @@ def _main(argv: Sequence[str] | None) -> int:
         "policy_sha256": artifact.sha256,
         "digest": artifact.digest,
     }
+    print(f"loaded {args.policy} (digest {artifact.digest})", file=sys.stderr, flush=True)
     if result.summary is not None:
         print(result.summary.table(), file=cli.text_output(json_target))
         doc.update(result.summary.to_dict())
     cli.write_json(json_target, {**doc, "files": [str(f) for f in result.files]})
-    print(f"loaded {args.policy} (digest {artifact.digest})", file=sys.stderr)
     for path in result.files:
         print(f"wrote {path}", file=sys.stderr)
     if not result.passed:

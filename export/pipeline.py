@@ -8,20 +8,18 @@ leaves the directory as it was; the staging directory is removed on the way out.
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
-
 from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
+from csched.progress import progress_bar
 from csched.shutdown import deferred_signals
 
 from .cbuild import build_shared
-from .cgen import check_prefix
+from .cgen import FORMATS, check_prefix
 from .cheader import DEFAULT_PREFIX, write_c_header
 from .cortexm import missing_tools, target_size
 from .cpolicy import CPolicy
@@ -30,7 +28,6 @@ from .reports import VerifySummary
 from .states import N_STATES
 from .verify import verify
 
-FORMATS = ("c", "onnx", "all")
 STAGE_PREFIX = ".csched-export-"
 """The staging directory inside the output directory (removed however the export ends)."""
 
@@ -87,9 +84,7 @@ def export_policy(
     want_c, want_onnx = to in ("c", "all"), to in ("onnx", "all")
     stages = 1 + want_onnx + (3 if run_verify else 0)
     with ExitStack() as stack:
-        bar = stack.enter_context(
-            tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
-        )
+        bar = stack.enter_context(progress_bar(stages, "export", "stage", leave=False))
         with deferred_signals():  # each directory is the stack's to remove before a signal lands
             stage = Path(
                 stack.enter_context(tempfile.TemporaryDirectory(prefix=STAGE_PREFIX, dir=out))

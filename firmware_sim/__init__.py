@@ -7,52 +7,11 @@ killed run).
     report = run_sil("models/cem.pt", c.benchmark_ics()[:50],
                      SilOptions(make_config("udp_multicast"), netns=True))
     print(report.to_dict()["agreement_with_sim"])
+
+Names load on first use (lazy_loader, from the list in `__init__.pyi`), so a command's
+argument check imports no torch, onnxruntime or numba.
 """
 
-from .compare import (
-    Agreement,
-    EpisodeComparison,
-    SimEpisode,
-    compare_episode,
-    quantisation_cost,
-    reference_episodes,
-)
-from .config import MODES, FirmwareConfig, SilOptions
-from .faults import KINDS as FAULT_KINDS
-from .faults import FaultInjector, FaultSpec, parse_faults
-from .firmware import PlantNode
-from .harness import run_sil
-from .link import FirmwareLink
-from .netns import loopback_namespace
-from .node import NodeConfig, run_plant, scheduler_node
-from .records import REJECT_KINDS, EpisodeRecord
-from .report import SilReport
-from .runstate import RunState, reap_dead_runs
+import lazy_loader
 
-__all__ = [
-    "FAULT_KINDS",
-    "MODES",
-    "REJECT_KINDS",
-    "Agreement",
-    "EpisodeComparison",
-    "EpisodeRecord",
-    "FaultInjector",
-    "FaultSpec",
-    "FirmwareConfig",
-    "FirmwareLink",
-    "NodeConfig",
-    "PlantNode",
-    "RunState",
-    "SilOptions",
-    "SilReport",
-    "SimEpisode",
-    "compare_episode",
-    "loopback_namespace",
-    "parse_faults",
-    "quantisation_cost",
-    "reap_dead_runs",
-    "reference_episodes",
-    "run_plant",
-    "run_sil",
-    "scheduler_node",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

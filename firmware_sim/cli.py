@@ -9,13 +9,12 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
-
-from tqdm import tqdm
+from typing import TYPE_CHECKING, Any
 
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
+from csched.progress import progress_bar
 from csched.runtime import as_artifact, backend_names, resolve_fallback
 from csched.runtime.can import (
     BusConfig,
@@ -27,14 +26,12 @@ from csched.runtime.can import (
 )
 from csched.shutdown import Terminated, signals_as_exceptions
 
-from .compare import quantisation_cost
-from .config import MODES, FirmwareConfig, SilOptions
+from .config import MODES, PIL_BACKEND, FirmwareConfig, SilOptions
 from .faults import parse_faults
-from .harness import run_sil
-from .pil import BACKEND as PIL_BACKEND
-from .pil import pil_bus, target_summary
-from .report import SilReport
 from .runstate import reap_dead_runs
+
+if TYPE_CHECKING:
+    from .report import SilReport
 
 PROG = "csched-sil"
 MAX_STEPS = 100_000
@@ -181,9 +178,10 @@ def _fmt(v: float | None, spec: str = ".1f") -> str:
 def summary_table(report: SilReport) -> str:
     """Per-episode rows and the totals, as plain text."""
     d = report.to_dict()
-    lines = [
-        f"{'ep':>3} {'fail':>4} {'sim':>4} {'cost':>9} {'sim cost':>9} {'agreement':<12} "
-        f"{'sent':>5} {'lost':>4} {'late':>4} {'rej':>4} {'miss':>4} {'fb':>3} {'rtt p99 µs':>10}"
+    lines = [  # two header levels: what a group measures, then SIL beside the simulation
+        f"{'':>3} {'failed':^9} {'J, no penalty':^19} {'':<12} {'frames':^20} {'':>4} {'':>3} {'':>10}".rstrip(),
+        f"{'ep':>3} {'sil':>4} {'sim':>4} {'sil':>9} {'sim':>9} {'agreement':<12} "
+        f"{'sent':>5} {'lost':>4} {'late':>4} {'rej':>4} {'miss':>4} {'fb':>3} {'rtt p99 µs':>10}",
     ]
     for e in d["per_episode"]:
         f = e["frames"]
@@ -206,8 +204,9 @@ def summary_table(report: SilReport) -> str:
         lines.append(
             f"agreement with c.rollout: outcomes {a['outcomes_equal']}/{a['episodes']}, exact "
             f"{a['exact']}, quantisation flips {a['quantisation_flips']}, fault divergences "
-            f"{a['fault_divergences']}, unexplained {a['unexplained']}; mean J {a['mean_cost']:.2f}"
-            f" vs {a['mean_cost_sim']:.2f} ({a['mean_cost_rel_diff']:.2%})"
+            f"{a['fault_divergences']}, unexplained {a['unexplained']}; mean J {a['mean_cost']:.1f} vs "
+            f"{a['mean_cost_sim']:.1f} in simulation ({a['mean_cost_rel_diff']:.2%}; with the "
+            "failure penalty, as csched-eval on these ICs)"
         )
     lines.append(
         f"frames sent {fr['sent']}  received {fr['received']}  lost {fr['lost']}  late "
@@ -215,6 +214,8 @@ def summary_table(report: SilReport) -> str:
         f"{_fmt(rtt['p99'])} µs"
     )
     if d["backend"] == PIL_BACKEND:
+        from .pil import target_summary
+
         lines.append(target_summary(d["scheduler"]))
     if d["trace"]:
         lines.append(f"bus trace {d['trace']}")
@@ -233,11 +234,11 @@ def _cleanup() -> int:
 
 
 def _quantisation(args: argparse.Namespace, json_out: str | Path | None) -> int:
+    from .compare import quantisation_cost  # torch and the simulation load from here on
+
     art = as_artifact(args.policy)
     ics = _ics(args)
-    with tqdm(
-        total=len(ics), desc="quantisation", unit="ep", file=sys.stderr, disable=args.no_progress
-    ) as bar:
+    with progress_bar(len(ics), "quantisation", "ep", not args.no_progress) as bar:
         out = quantisation_cost(art, ics, args.steps, on_chunk=bar.update)
     cli.write_json(json_out, out, indent=1)
     if json_out != cli.STDOUT:
@@ -253,9 +254,13 @@ def _options(args: argparse.Namespace, json_out: str | Path | None) -> SilOption
         raise ConfigError("--safe-controller must be SM, VF or LQR (the firmware needs one)")
     trace = None if args.trace is None else check_trace_path(args.trace)
     work_dir = None if args.work_dir is None else cli.output_dir(args.work_dir, "--work-dir")
-    as_artifact(args.policy)
-    pil = args.backend == PIL_BACKEND
-    bus, netns = (pil_bus(args.interface, args.netns, args.mode), False) if pil else _bus(args)
+    as_artifact(args.policy)  # the policy's contents: torch loads from here on
+    if args.backend == PIL_BACKEND:
+        from .pil import pil_bus
+
+        bus, netns = pil_bus(args.interface, args.netns, args.mode), False
+    else:
+        bus, netns = _bus(args)
     firmware = FirmwareConfig(
         mode=args.mode,
         deadline_s=args.deadline_ms / 1e3,
@@ -288,18 +293,18 @@ def _main(argv: Sequence[str] | None) -> int:
         return _cleanup()
     if args.policy is None:
         raise ConfigError("give a POLICY file (or --cleanup)")
+    cli.input_file(args.policy, "policy file")
     json_out = cli.check_json_option(args.json)
     if args.quantisation:
         return _quantisation(args, json_out)
     ics = _ics(args)
     options = _options(args, json_out)
     table = cli.text_output(json_out)
+    from .harness import run_sil
+
     with (
         signals_as_exceptions(),
-        tqdm(
-            total=len(ics), desc="SIL episodes", unit="ep", file=sys.stderr,
-            disable=args.no_progress,
-        ) as bar,
+        progress_bar(len(ics), "SIL episodes", "ep", not args.no_progress) as bar,
     ):  # fmt: skip
         bar.set_postfix_str("starting the nodes", refresh=True)
 

@@ -13,6 +13,8 @@ from csched.runtime import RealtimeOptions
 from csched.runtime.can import BusConfig
 
 MODES = ("lockstep", "realtime")
+PIL_BACKEND = "pil"
+"""`--backend pil`: the scheduler node is the exported C in firmware on QEMU's Cortex-M4F."""
 """`lockstep` waits for each answer (simulated time, deterministic); `realtime` runs the
 firmware on the runtime's FixedStepLoop at the plant's period on the wall clock."""
 

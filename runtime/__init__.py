@@ -9,70 +9,11 @@ backend applies the policy's held selection and remembers its last answer; reset
         lambda k: backend.select(read_state()), send_index, duration_s=60, reset=backend.reset
     )
     print(result.stats(backend.name).table())
+
+Names load on first use (lazy_loader, from the list in `__init__.pyi`), so a command's
+argument check imports no torch, onnxruntime or numba.
 """
 
-from .backends import (
-    Backend,
-    TorchBackend,
-    as_artifact,
-    backend_names,
-    make_backend,
-    register_backend,
-)
-from .clock import NS_PER_S, Clock, FakeClock, MonotonicClock, wait_until
-from .closed_loop import (
-    ClosedLoopResult,
-    EpisodeRunner,
-    inject_delay,
-    injected_ticks,
-    run_closed_loop,
-)
-from .deadline import HOLD, MissGuard, resolve_fallback
-from .loop import FixedStepLoop, LoopResult, TickRecord
-from .plant_loop import (
-    EpisodeOutcome,
-    PlantLoop,
-    one_row_trajectory,
-    outcome_of,
-    summary_from_arrays,
-    summary_of,
-)
-from .realtime import RealtimeOptions, realtime_session
-from .stats import HISTOGRAM_EDGES_US, DeadlineStats, histogram_us, percentiles_us
+import lazy_loader
 
-__all__ = [
-    "HISTOGRAM_EDGES_US",
-    "HOLD",
-    "NS_PER_S",
-    "Backend",
-    "Clock",
-    "ClosedLoopResult",
-    "DeadlineStats",
-    "EpisodeOutcome",
-    "EpisodeRunner",
-    "FakeClock",
-    "FixedStepLoop",
-    "LoopResult",
-    "MissGuard",
-    "MonotonicClock",
-    "PlantLoop",
-    "RealtimeOptions",
-    "TickRecord",
-    "TorchBackend",
-    "as_artifact",
-    "backend_names",
-    "histogram_us",
-    "inject_delay",
-    "injected_ticks",
-    "make_backend",
-    "one_row_trajectory",
-    "outcome_of",
-    "percentiles_us",
-    "realtime_session",
-    "register_backend",
-    "resolve_fallback",
-    "run_closed_loop",
-    "summary_from_arrays",
-    "summary_of",
-    "wait_until",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -4,7 +4,7 @@ A backend answers for ONE raw state (x, dx, theta, dtheta) at a time, as a 10 ms
 applies the artifact's held selection (`csched.held_choice` with `artifact.hysteresis`): it
 remembers the index it returned last and `reset()` forgets it (a new episode or run).
 Backends are found by name in a small registry and imported lazily, so the C or ONNX machinery
-loads only when used; add one with `register_backend`.
+loads only when used (and the registry itself needs no torch); add one with `register_backend`.
 """
 
 from __future__ import annotations
@@ -12,14 +12,15 @@ from __future__ import annotations
 import importlib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol, TypeAlias, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
-import torch
 
 import csched as c
-from csched.artifact import PolicyArtifact
 from csched.errors import ConfigError
+
+if TYPE_CHECKING:
+    from csched.artifact import PolicyArtifact
 
 StateLike: TypeAlias = Sequence[float] | np.ndarray
 """One raw state (x, dx, theta, dtheta): any 4-sequence of floats or a (4,) array."""
@@ -59,7 +60,7 @@ def held_index(logits: np.ndarray, previous: int, margin: float) -> int:
 
 
 _REGISTRY: dict[str, str] = {
-    "torch": "csched.runtime.backends:TorchBackend",
+    "torch": "csched.runtime.backend_torch:TorchBackend",
     "onnx": "csched.runtime.backend_onnx:OnnxBackend",
     "c": "csched.runtime.backend_c:CBackend",
 }
@@ -77,7 +78,7 @@ def backend_names() -> list[str]:
 
 def as_artifact(artifact: PolicyArtifact | str | Path) -> PolicyArtifact:
     """An index-policy artifact, loading a path with `c.load_policy` (raises PolicyFileError)."""
-    art = artifact if isinstance(artifact, PolicyArtifact) else c.load_policy(artifact)
+    art = c.load_policy(artifact) if isinstance(artifact, str | Path) else artifact
     if art.action_kind != "index":
         raise ConfigError(
             f"{art.name}: the runtime runs index schedulers (action_kind 'index'); "
@@ -96,34 +97,3 @@ def make_backend(name: str, artifact: PolicyArtifact | str | Path, **options: An
         raise ConfigError(f"unknown backend {name!r}; choose from {', '.join(backend_names())}")
     module, cls = _REGISTRY[name].split(":")
     return getattr(importlib.import_module(module), cls)(as_artifact(artifact), **options)
-
-
-class TorchBackend(HeldBackend):
-    """The artifact's torch layers, single-threaded, under inference mode.
-
-    The layers' `forward` is called in sequence, skipping `nn.Module.__call__` and its hook
-    machinery, which costs more than the 5-64-64-3 arithmetic itself (about half a call).
-    """
-
-    name = "torch"
-
-    def __init__(self, artifact: PolicyArtifact, threads: int | None = 1) -> None:
-        """`threads` sets torch's (process-wide) intra-op thread count; None leaves it."""
-        if threads is not None:
-            torch.set_num_threads(threads)
-        self.policy = artifact.policy.eval()
-        self.layers = list(self.policy.net)
-        self.plant = artifact.plant
-        super().__init__(artifact)
-
-    def select(self, state: StateLike) -> int:
-        obs = c.observe(np.asarray(state, dtype=np.float64).reshape(1, 4), self.plant)
-        with torch.inference_mode():
-            h = torch.from_numpy(obs)
-            for layer in self.layers:
-                h = layer.forward(h)
-            if self.margin:
-                self.previous = held_index(h.numpy(), self.previous, self.margin)
-            else:  # the plain argmax, as fast as before
-                self.previous = int(torch.argmax(h, dim=1))
-            return self.previous

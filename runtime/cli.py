@@ -7,22 +7,23 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
-
-from tqdm import tqdm
+from typing import TYPE_CHECKING, Any
 
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
 from csched.iofiles import atomic_write_text
+from csched.progress import progress_bar
 from csched.shutdown import Terminated, signals_as_exceptions
 
 from .backends import as_artifact, backend_names, make_backend
-from .closed_loop import ClosedLoopResult, injected_ticks, run_closed_loop
 from .deadline import HOLD
 from .loop import FixedStepLoop
 from .realtime import RealtimeOptions
 from .stats import percentiles_us
+
+if TYPE_CHECKING:
+    from .closed_loop import ClosedLoopResult
 
 PROG = "csched-run"
 MAX_DURATION_S = 7 * 24 * 3600.0
@@ -108,6 +109,8 @@ def _report(res: ClosedLoopResult, backend: str, args: argparse.Namespace) -> di
     out["realtime"] = res.loop.realtime
     out["policy"] = str(args.policy)
     if args.inject_every is not None:
+        from .closed_loop import injected_ticks
+
         stalled = injected_ticks(len(res.loop.records) + res.loop.skipped, args.inject_every)
         by_tick = {r.tick: r for r in res.loop.records}
         after = [  # ticks k+1 and k+2 after each stall, where they ran (not skipped)
@@ -165,6 +168,7 @@ def _main(argv: Sequence[str] | None) -> int:
     ticks_out = None if args.ticks is None else cli.output_file(args.ticks, "--ticks")
     work_dir = None if args.work_dir is None else cli.output_dir(args.work_dir, "--work-dir")
     ics = c.load_ics(args.ics) if args.ics else None
+    cli.input_file(args.policy, "policy file")
     loop = FixedStepLoop(
         args.period_ms / 1e3,
         None if args.budget_ms is None else args.budget_ms / 1e3,
@@ -204,11 +208,12 @@ def _run(
     ics: Any,
     artifact: c.PolicyArtifact,
 ) -> ClosedLoopResult:
-    with tqdm(
-        total=loop.ticks_for(args.duration),
-        desc=f"{PROG} {args.backend}",
-        unit="tick",
-        file=sys.stderr,
+    from .closed_loop import run_closed_loop  # the plant and the scheduler code
+
+    with progress_bar(
+        loop.ticks_for(args.duration),
+        f"{PROG} {args.backend}",
+        "tick",
         mininterval=1.0,
         leave=False,
     ) as bar:

@@ -186,7 +186,7 @@ def test_keep_trajectories_writes_every_episode(tmp_path):
 )
 def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, stop, status,
                                                 line):  # fmt: skip
-    import csched.evaluation.cli as cli
+    import csched.evaluation.command as command
     from csched.evaluation import evaluate_scheduler
 
     def interrupted_on_vf(entry, *args, **kwargs):
@@ -194,7 +194,7 @@ def test_a_signal_keeps_the_finished_schedulers(tmp_path, capsys, monkeypatch, s
             raise stop()
         return evaluate_scheduler(entry, *args, **kwargs)
 
-    monkeypatch.setattr(cli, "evaluator", lambda args: interrupted_on_vf)
+    monkeypatch.setattr(command, "evaluator", lambda args: interrupted_on_vf)
     out = tmp_path / "r.json"
     assert main(["lqr", "vf", "--n", "5", "--json", str(out), "-q", "--no-timing"]) == status
     doc = json.loads(out.read_text())

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import pty
+import select
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import time
 
 import pytest
@@ -108,33 +113,53 @@ def test_missing_foreign_and_force_policies_are_refused(tmp_path, force_policy_f
 RUN = "from csched.runtime.cli import main; raise SystemExit(main())"
 
 
+def _read_terminal(fd: int, timeout_s: float) -> bytes:
+    """What the child wrote to its terminal within `timeout_s` (b"" once it has closed it)."""
+    ready, _, _ = select.select([fd], [], [], timeout_s)
+    if not ready:
+        return b""
+    try:
+        return os.read(fd, 65536)
+    except OSError:  # EIO: the child closed its end
+        return b""
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_a_killed_run_leaves_no_temp_dir(policy_file, tmp_path, sig):
     """The backend's build is removed once loaded, so nothing is on disk while the loop runs:
     SIGTERM ends the run through its one shutdown path (exit 143), and even SIGKILL leaves
-    nothing in the temp directory."""
+    nothing in the temp directory. Standard error is a terminal, so the progress bar shows
+    when the loop runs."""
     tmp = tmp_path / "tmp"
     tmp.mkdir()
-    err = tmp_path / "stderr.txt"
     argv = [str(policy_file), "--backend", "onnx", "--duration", "120"]
-    with err.open("w") as err_file:
-        proc = subprocess.Popen(
-            [sys.executable, "-c", RUN, *argv],
-            env={**os.environ, "TMPDIR": str(tmp)},
-            stdout=subprocess.DEVNULL,
-            stderr=err_file,
-        )
+    terminal, child_end = pty.openpty()
+    fcntl.ioctl(child_end, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 120 columns
+    proc = subprocess.Popen(
+        [sys.executable, "-c", RUN, *argv],
+        env={**os.environ, "TMPDIR": str(tmp)},
+        stdout=subprocess.DEVNULL,
+        stderr=child_end,
+    )
+    os.close(child_end)
+    seen = b""
     try:
         deadline = time.monotonic() + 180
-        while "csched-run onnx" not in err.read_text():  # the progress bar: the loop runs
-            assert proc.poll() is None, err.read_text()
+        while b"csched-run onnx" not in seen:  # the progress bar: the loop runs
+            assert proc.poll() is None, seen.decode(errors="replace")
             assert time.monotonic() < deadline, "the loop never started"
-            time.sleep(0.2)
+            seen += _read_terminal(terminal, 0.2)
         proc.send_signal(sig)
         assert proc.wait(timeout=60) == (143 if sig == signal.SIGTERM else -signal.SIGKILL)
+        while chunk := _read_terminal(terminal, 1.0):
+            seen += chunk
     finally:
         proc.kill()
+        os.close(terminal)
     left = {p.name for p in tmp.iterdir()} - {".ses"}  # .ses: written by `import onnxruntime`
     assert left == set()
     if sig == signal.SIGTERM:
-        assert err.read_text().strip().splitlines()[-1] == "csched-run: terminated by SIGTERM"
+        last = seen.decode(errors="replace").replace("\r", "\n").split("\n")
+        assert [line for line in last if line.strip()][-1].strip() == (
+            "csched-run: terminated by SIGTERM"
+        )

@@ -58,3 +58,19 @@ def test_the_report_lists_at_most_max_episodes_and_counts_them_all(policy_file):
     art = c.load_policy(policy_file)
     quantised = c.rollout(c.benchmark_ics(5), QuantisedScheduler(art.scheduler()), 20)
     assert d["frames"]["sent"] == int(quantised.length.sum())  # every episode's frames
+
+
+def test_mean_j_equals_csched_eval_for_an_exact_run():
+    """SIL's mean J carries the benchmark's failure penalty: on ICs where every SIL episode is
+    exact it is csched-eval's mean J on the same ICs (IC 0 fails for dagger.pt: the penalty counts)."""
+    from pathlib import Path
+
+    from csched.evaluation import evaluate_scheduler, load_scheduler
+
+    policy = Path(__file__).resolve().parents[1] / "models" / "dagger.pt"
+    ics = c.benchmark_ics()[:4]
+    report = run_sil(policy, ics, SilOptions(make_config("virtual", f"t-{uuid.uuid4().hex}")))
+    a = report.to_dict()["agreement_with_sim"]
+    assert a["exact"] == 4 and report.totals["failures"] >= 1
+    evaluated = evaluate_scheduler(load_scheduler(str(policy)), ics, progress=False, timing=False)
+    assert a["mean_cost"] == pytest.approx(evaluated.summary.mean_cost, rel=1e-9)

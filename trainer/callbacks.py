@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tqdm.auto import tqdm
+from csched.progress import progress_bar
 
 from .budget import Budget
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 Record = dict[str, Any]
 
@@ -104,12 +106,11 @@ class ProgressBar(Callback):
         limit = self.budget.timesteps if self.key == "timesteps" else self.budget.generations
         self.total = limit
         self._start = int(getattr(trainer, "progress_start", lambda: 0)())
-        self.bar = tqdm(
-            total=limit,
-            unit=UNITS.get(self.key, self.key),
-            file=sys.stderr,
-            disable=self.disable,
-            desc=getattr(trainer, "algorithm", "train"),
+        self.bar = progress_bar(
+            limit,
+            getattr(trainer, "algorithm", "train"),
+            UNITS.get(self.key, self.key),
+            not self.disable,
             dynamic_ncols=True,
         )
 

@@ -10,27 +10,11 @@ the instructions each control period costs.
     firmware = build_firmware(artifact, "build/pil")        # firmware.elf and its sources
     with booted(firmware) as (board, boot):                 # QEMU by pid, stopped on any exit
         bus = can.Bus(interface="slcan", channel=board.bus.channel)
+
+Names load on first use (lazy_loader, from the list in `__init__.pyi`), so a command's
+argument check imports no torch, onnxruntime or numba.
 """
 
-from .board import BootInfo, QemuBoard, Session, booted
-from .build import Firmware, build_firmware, firmware_sources, generate_codec
-from .session import BACKEND, check_options, pil_bus, pil_episodes
-from .target import REJECT_KINDS, scheduler_stats, target_summary
+import lazy_loader
 
-__all__ = [
-    "BACKEND",
-    "REJECT_KINDS",
-    "BootInfo",
-    "Firmware",
-    "QemuBoard",
-    "Session",
-    "booted",
-    "build_firmware",
-    "check_options",
-    "firmware_sources",
-    "generate_codec",
-    "pil_bus",
-    "pil_episodes",
-    "scheduler_stats",
-    "target_summary",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -24,7 +24,7 @@ from csched.export.cortexm import missing_tools
 from csched.runtime.can import BusConfig, make_config
 from csched.shutdown import deferred_signals
 
-from ..config import SilOptions
+from ..config import PIL_BACKEND, SilOptions
 from ..node import NodeConfig, run_plant
 from ..processes import Episode
 from ..report import SilReport
@@ -33,7 +33,7 @@ from .board import LOOPBACK, booted
 from .build import build_firmware
 from .target import scheduler_stats
 
-BACKEND = "pil"
+BACKEND = PIL_BACKEND
 TOOLS_HINT = "apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
 
 

@@ -13,9 +13,8 @@ from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import Any
 
-from tqdm.auto import tqdm
-
 from csched.evaluation.ray_executor import ray_module
+from csched.progress import progress_bar
 
 from .results import FAILED
 from .spec import Trial
@@ -60,8 +59,7 @@ class Progress:
     """One line: trials done / running / failed (tqdm on stderr)."""
 
     def __init__(self, total: int, kept: int, enabled: bool) -> None:
-        self.bar = tqdm(total=total, desc="trials", unit="trial", disable=not enabled,
-                        dynamic_ncols=True)  # fmt: skip
+        self.bar = progress_bar(total, "trials", "trial", enabled, dynamic_ncols=True)
         self.kept, self.done, self.failed, self.running = kept, 0, 0, 0
         self.show()
 

@@ -1,0 +1,187 @@
+"""What `csched-eval` does once its arguments are checked: load the schedulers, run them over
+the ICs, write the table, JSON, CSV files and plots (torch and the benchmark load here)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from contextlib import AbstractContextManager, nullcontext
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+import csched as c
+from csched import cli
+from csched.errors import ConfigError
+from csched.shutdown import signal_of
+
+from . import scenarios
+from .benchmark import EvalResult, reference_trajectory
+from .loading import LoadedScheduler, load_schedulers
+from .paired import compare_all, format_comparisons
+from .ray_executor import evaluator
+from .reports import (
+    episodes_csv_path,
+    file_stem,
+    format_table,
+    summary_dict,
+    to_json,
+    write_episodes_csv,
+)
+from .trajectory_files import TrajectoryWriter
+
+PROG = "csched-eval"
+
+
+def _scenario(args: argparse.Namespace) -> scenarios.Scenario | None:
+    """The perturbed benchmark asked for, or None for the plain one."""
+    return scenarios.NOISE if args.noise else scenarios.DISTURBANCE if args.disturbance else None
+
+
+def _ics(
+    args: argparse.Namespace, scenario: scenarios.Scenario | None
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The IC set and a description of where it came from."""
+    if args.ics is not None:
+        if args.n is not None or args.seed is not None:
+            raise ConfigError("--ics excludes --n and --seed")
+        return c.load_ics(args.ics), {"source": str(args.ics)}
+    n = c.BENCHMARK_N if args.n is None else args.n
+    seed = c.BENCHMARK_SEED if args.seed is None else args.seed
+    if scenario is not None:
+        return scenario.ics(n, seed), {"source": scenario.ics_source, "n": n, "seed": seed}
+    return c.benchmark_ics(n, seed), {"source": "benchmark", "n": n, "seed": seed}
+
+
+def _trajectory_writer(
+    out: Path | None, name: str, ics: np.ndarray
+) -> AbstractContextManager[TrajectoryWriter | None]:
+    """A writer of `name`'s trajectories under `out`, or nothing when they are not kept."""
+    if out is None:
+        return nullcontext(None)
+    directory = out / f"trajectories_{file_stem(name)}"
+    return TrajectoryWriter(directory, ics, c.DEFAULT_PLANT.episode_steps)
+
+
+class Run:
+    """One `csched-eval` invocation: checked outputs, the schedulers, and what is done so far."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.json = cli.check_json_option(args.json)
+        self.out = None if args.out is None else cli.output_dir(args.out, "--out")
+        if args.keep_trajectories and self.out is None:
+            raise ConfigError("--keep-trajectories writes under --out DIR: give one")
+        self.scenario = _scenario(args)
+        self.ics, self.ic_meta = _ics(args, self.scenario)
+        self.evaluate_one = evaluator(args)  # evaluate_scheduler, or its Ray variant
+        self.progress = not args.quiet
+        oracle = {"replan": args.oracle_replan, "holds": args.oracle_holds}
+        self.loaded = load_schedulers(args.schedulers, {**oracle, "progress": self.progress})
+        n = len(self.ics)
+        self.perturb = self.scenario.perturbation(n, args.scenario_seed) if self.scenario else {}
+        self.clean: list[EvalResult] | None = [] if self.scenario else None
+        self.results: list[EvalResult] = []
+        self.table: TextIO = cli.text_output(self.json)
+        if self.out is not None:
+            try:
+                self.out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ConfigError(f"--out {self.out}: cannot create ({exc.strerror})") from exc
+
+    def evaluate(self, entry: LoadedScheduler) -> None:
+        """Clean run (for a scenario), the run itself, and its per-episode files."""
+        kw: dict[str, Any] = {"progress": self.progress, "chunk_size": self.args.chunk}
+        if self.clean is not None:
+            self.clean.append(self.evaluate_one(entry, self.ics, timing=False, **kw))
+        keep = self.out if self.args.keep_trajectories else None
+        with _trajectory_writer(keep, entry.name, self.ics) as writer:
+            result = self.evaluate_one(
+                entry,
+                self.ics,
+                timing=not self.args.no_timing,
+                on_chunk=None if writer is None else writer.write,
+                **kw,
+                **self.perturb,
+            )
+        if self.out is not None:
+            write_episodes_csv(result, episodes_csv_path(self.out, result.scheduler))
+        self.results.append(result)
+
+    def title(self) -> str:
+        text = f"{len(self.ics)} ICs from {self.ic_meta['source']}"
+        if self.ic_meta.get("seed", c.BENCHMARK_SEED) != c.BENCHMARK_SEED:
+            text += f" (seed {self.ic_meta['seed']})"
+        if self.scenario:
+            text += f", scenario {self.scenario.name} (seed {self.args.scenario_seed})"
+        if len(self.results) < len(self.loaded):
+            text += f" (interrupted: {len(self.results)} of {len(self.loaded)} schedulers)"
+        return text
+
+    def report(self) -> None:
+        """The table of the schedulers done, and the JSON document of them."""
+        clean = None if self.clean is None else self.clean[: len(self.results)]
+        print(self.title(), file=self.table)
+        print(format_table(self.results, clean), file=self.table, flush=True)
+        meta: dict[str, Any] = {"ics": self.ic_meta}
+        if self.args.compare and len(self.results) >= 2:
+            comparisons = compare_all(
+                [(r.scheduler, r.summary.failed, r.summary.costs) for r in self.results]
+            )
+            print(f"\n{format_comparisons(comparisons)}", file=self.table, flush=True)
+            meta["comparisons"] = [cmp.to_dict() for cmp in comparisons]
+        if len(self.results) < len(self.loaded):
+            meta["interrupted"] = True
+        if self.scenario is not None and clean is not None:
+            meta["scenario"] = {
+                "name": self.scenario.name,
+                "seed": self.args.scenario_seed,
+                "clean": [summary_dict(r) for r in clean],
+                "cost_change_pct": {
+                    p.scheduler: scenarios.cost_change_pct(q, p)
+                    for q, p in zip(clean, self.results, strict=True)
+                },
+            }
+        doc = to_json(
+            self.results, max_episodes=self.args.json_episodes, episodes_dir=self.out, **meta
+        )
+        cli.write_json(self.json, doc)
+
+    def plots(self) -> None:
+        """The reference trajectory and ICs-by-outcome per scheduler, one cost histogram for all."""
+        from . import plots
+
+        if self.out is None:
+            return
+        for r, entry in zip(self.results, self.loaded, strict=True):
+            stem = file_stem(r.scheduler)
+            ref = reference_trajectory(entry)
+            plots.plot_reference(r.scheduler, ref, self.out / f"reference_{stem}.png")
+            plots.plot_ics(r, self.out / f"ics_{stem}.png")
+        plots.plot_costs(self.results, self.out / "costs.png")
+
+
+def execute(args: argparse.Namespace) -> int:
+    """Run the checked `csched-eval` arguments: every scheduler, then the table, JSON and plots."""
+    run = Run(args)
+    for entry in run.loaded:
+        if getattr(entry.scheduler, "plant", c.DEFAULT_PLANT) != c.DEFAULT_PLANT:
+            print(
+                f"{PROG}: note: {entry.name} was made for another plant; the benchmark runs "
+                "the plant of docs/model.md",
+                file=sys.stderr,
+            )
+    try:
+        for entry in run.loaded:
+            run.evaluate(entry)
+    except BaseException as exc:  # Ctrl-C or SIGTERM (or Ray's re-wrap of either)
+        if run.results and signal_of(exc) is not None:  # keep what is done: table and JSON
+            run.report()
+        raise
+    run.report()
+    run.plots()
+    written = [str(p) for p in (run.json, run.out) if p is not None and p != cli.STDOUT]
+    if written:
+        print(f"wrote {', '.join(written)}", file=sys.stderr)
+    return 0
