@@ -133,3 +133,32 @@ def test_vecenv_trains_with_sb3():
         assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
         actions, _ = model.predict(np.zeros((3, 5), dtype=np.float32), deterministic=True)
         assert set(np.asarray(actions).tolist()) <= {0, 1, 2}
+
+
+def test_documented_snippet_runs_in_a_clean_process():
+    """docs/envs.md's first code block, as a user would paste it, in a fresh interpreter."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    page = (root / "docs" / "envs.md").read_text()
+    snippet = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    out = subprocess.run(
+        [sys.executable, "-c", snippet], cwd=root, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    steps, terminated, truncated = out.stdout.split()[:3]
+    assert 1 <= int(steps) <= c.DEFAULT_PLANT.episode_steps
+    assert (terminated == "True") != (truncated == "True")
+
+
+def test_spaces_are_as_documented():
+    env = gym.make(SCHEDULER_ENV_ID)
+    assert env.action_space == gym.spaces.Discrete(3)
+    box = env.observation_space
+    assert box.shape == (5,) and box.dtype == np.float32
+    assert box.low.tolist() == [-2, -1, -1, -1, -1] and box.high.tolist() == [2, 1, 1, 1, 1]
+    force = gym.make(FORCE_ENV_ID).action_space
+    assert force.shape == (1,) and force.low[0] == -1 and force.high[0] == 1
