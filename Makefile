@@ -10,11 +10,16 @@ STAMP := $(VENV)/.csched-installed
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml scripts/import_path.py
+	@echo "install: creating $(VENV) (about 2 min on a warm pip cache)"
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	@echo "install: torch 2.13.0, the CPU build"
 	$(PY) -m pip install -q torch==2.13.0
+	@echo "install: csched and its dependencies (numba, SB3, Ray, onnxruntime, ...)"
 	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) scripts/import_path.py
+	@echo "install: done; the commands are in $(VENV)/bin (or: source $(VENV)/bin/activate)"
 	touch $(STAMP)
 
 lint: install
