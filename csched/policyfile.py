@@ -569,6 +569,14 @@ def read_policy_file(path: str | Path, formats: Sequence[FileFormat]) -> PolicyF
         raise PolicyFileError(path, f"not a {formats[0].label} (the file holds no dict)")
     name = raw.get("format")
     fmt = next((f for f in formats if isinstance(name, str) and name == f.name), None)
+    if fmt is None and "format" not in raw:
+        keys = ", ".join(show_value(k) for k in itertools.islice(raw, 3))
+        held = f"keys {keys}{', ...' if len(raw) > 3 else ''}; a state_dict?" if raw else "empty"
+        raise PolicyFileError(
+            path,
+            f"not a {formats[0].label}: a plain torch dict with no 'format' field ({held}), "
+            f"expected format {wanted}; csched-train and csched.save_policy write such files",
+        )
     if fmt is None:
         raise PolicyFileError(
             path, f"not a {formats[0].label} (format {show_value(name)}, expected {wanted})"

@@ -432,3 +432,15 @@ def test_a_force_policy_carries_no_hysteresis(tmp_path):
     with pytest.raises(c.ConfigError, match="hysteresis must be 0 for a 'force' policy"):
         c.save_policy(tmp_path / "f.pt", net, "force", hysteresis=0.5)
     assert not (tmp_path / "f.pt").exists()
+
+
+def test_a_plain_torch_dict_is_named_as_such(tmp_path):
+    """A state_dict saved with torch.save is refused saying what it is and what was expected."""
+    path = tmp_path / "state_dict.pt"
+    torch.save(torch.nn.Linear(5, 3).state_dict(), path)
+    with pytest.raises(
+        c.PolicyFileError,
+        match=r"plain torch dict with no 'format' field \(keys 'weight', 'bias'; a state_dict\?\)"
+        r", expected format 'csched-policy'",
+    ):
+        c.load_policy(path)

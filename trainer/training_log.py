@@ -42,6 +42,7 @@ class TrainingLog(Callback):
         self._writer: csv.DictWriter | None = None
         self._pending: Record | None = None
         self._stack: ExitStack | None = None
+        self.kept: Any = None  # the update (x value) whose candidate the trainer kept
 
     def on_start(self, trainer: Any) -> None:
         self.fields = list(trainer.log_fields)
@@ -86,6 +87,8 @@ class TrainingLog(Callback):
         self._pending = None
 
     def on_end(self, trainer: Any) -> None:
+        best = getattr(getattr(trainer, "keeper", None), "best", None)
+        self.kept = None if best is None else best.get(self.x_key)
         self._write_pending()
         if self.commit_on_end:
             self.commit()
@@ -97,7 +100,9 @@ class TrainingLog(Callback):
             self._stack.close()  # closes the file, then renames it onto csv_path
             self._stack = None
         if self.png_path is not None and self.rows:
-            plot_learning_curve(self.rows, self.x_key, self.curve_keys, self.png_path, self.title)
+            plot_learning_curve(
+                self.rows, self.x_key, self.curve_keys, self.png_path, self.title, self.kept
+            )
 
     def discard(self) -> None:
         """Drop the rows written so far (the previous CSV stays as it was)."""
@@ -128,9 +133,15 @@ def _fmt(value: Any) -> Any:
 
 
 def plot_learning_curve(
-    rows: list[Record], x_key: str, curve_keys: list[str], path: str | Path, title: str
+    rows: list[Record],
+    x_key: str,
+    curve_keys: list[str],
+    path: str | Path,
+    title: str,
+    kept: float | None = None,
 ) -> Path:
-    """Score curves (left axis) and difficulty (right axis) against `x_key`, as a PNG."""
+    """Score curves (left axis) and difficulty (right axis) against `x_key`, as a PNG, with the
+    update whose candidate was kept marked; the legend sits below the axes, off the data."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -143,9 +154,12 @@ def plot_learning_curve(
         if pts:
             xs, ys = zip(*pts, strict=True)
             ax.plot(xs, ys, label=key, marker="." if len(pts) < 50 else None)
+    if kept is not None:
+        ax.axvline(kept, color="tab:red", ls="--", lw=1, label=f"kept: {x_key} {kept:g}")
     ax.set_xlabel(x_key)
     ax.set_ylabel("score")
     ax.grid(alpha=0.3)
+    handles = ax.get_legend_handles_labels()[0]
     if any("difficulty" in r for r in rows):
         ax2 = ax.twinx()
         with_d = [r for r in rows if r.get("difficulty") is not None]
@@ -158,11 +172,15 @@ def plot_learning_curve(
         )
         ax2.set_ylabel("curriculum difficulty")
         ax2.set_ylim(0, 1.05)
-        ax2.legend(loc="lower right", fontsize=8)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper left", fontsize=8)
+        handles += ax2.get_legend_handles_labels()[0]
     ax.set_title(title)
-    fig.tight_layout()
+    if handles:
+        columns = min(len(handles), 4)
+        rows_of_legend = -(-len(handles) // columns)
+        fig.legend(handles=handles, loc="lower center", ncol=columns, fontsize=8, frameon=False)
+        fig.tight_layout(rect=(0, 0.02 + 0.045 * rows_of_legend, 1, 1))
+    else:
+        fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)

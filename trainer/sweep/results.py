@@ -192,6 +192,10 @@ def _ci(stat: Mapping[str, Any], fmt: str) -> str:
     return f"{stat['mean']:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
 
+MIN_SEEDS = 3
+"""Below this many finished seeds a configuration's CI is flagged as saying little."""
+
+
 def format_table(doc: Mapping[str, Any]) -> str:
     """Trials, then configurations over seeds, then the errors of failed trials."""
     rows = doc["trials"]
@@ -226,6 +230,12 @@ def format_table(doc: Mapping[str, Any]) -> str:
     if episodes:
         lines.append(
             f"(failures of {episodes} benchmark episodes; mean J with the failure penalty)"
+        )
+    few = [f"{cfg['configuration']} ({cfg['ok']})" for cfg in configs if 0 < cfg["ok"] < MIN_SEEDS]
+    if few:
+        lines.append(
+            f"warning: fewer than {MIN_SEEDS} seeds finished for {', '.join(few)}: a 95 % CI over "
+            "2 seeds uses t = 12.7 (over 1 there is none); run more seeds before comparing"
         )
     failed = [r for r in rows if r["status"] == FAILED]
     if failed:
