@@ -143,6 +143,8 @@ def test_summary_over_seeds_uses_mean_ci95_and_skips_failed_trials(tmp_path):
     assert counts(rows) == {"trials": 6, "ok": 5, "failed": 1, "reused": 0, "unfinished": 0}
     table = format_table(doc)
     assert "46.3 [" in table and "failed: cmaes-seed1-" in table and "VF alone" in table
+    (warning,) = [line for line in table.splitlines() if line.startswith("warning:")]
+    assert "fewer than 3 seeds finished for cmaes (2)" in warning and "cem" not in warning
     lines = csv_text(sweep, rows).splitlines()
     assert lines[0].startswith("trial,configuration,algorithm,seed,status,failures")
     assert len(lines) == 7 and ",failed," in lines[5]
