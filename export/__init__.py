@@ -28,9 +28,11 @@ Stable API (other packages build on it; signatures do not change):
 - `run_on_target(header, states, prefix) -> TargetRun`, `target_size(header, prefix,
   entry="step_held")`: Cortex-M4F indices, outputs, held indices, NaN/inf probe results,
   instructions per select, step and step_held, flash, stack
+- `ExportModel(artifact)`: the network every writer above takes (`as_model`), built once per
+  export (int8 calibrated once)
 
-Names load on first use (lazy_loader, from the list in `__init__.pyi`), so a command's
-argument check imports no torch, onnxruntime or numba.
+Names load on first use (lazy_loader, from `__init__.pyi`), so the deployment side can import
+`csched.export.cpolicy` (a bundle's library) without the generators' jinja2, onnx and torch.
 """
 
 import lazy_loader

@@ -12,11 +12,12 @@ from .cheader import (
 )
 from .cortexm import TargetRun, TargetSize, run_on_target, target_size
 from .cpolicy import CPolicy, CScheduler
+from .model import ExportModel, NumpyScheduler, as_model
 from .onnx_export import OPSET, build_onnx, export_onnx
 from .pipeline import ExportResult, export_policy
 from .reports import VerifySummary
 from .verify import verify
-from .weights import NumpyScheduler, dense_layers, quantise
+from .weights import dense_layers, quantise
 
 __all__ = [
     "DEFAULT_PREFIX",
@@ -26,11 +27,13 @@ __all__ = [
     "CPolicy",
     "CScheduler",
     "CompileCache",
+    "ExportModel",
     "ExportResult",
     "NumpyScheduler",
     "TargetRun",
     "TargetSize",
     "VerifySummary",
+    "as_model",
     "build_onnx",
     "build_shared",
     "check_prefix",

@@ -7,16 +7,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from csched import __version__
-from csched.artifact import PolicyArtifact
 from csched.iofiles import atomic_write_text
 from csched.observation import OBS_MAP_ID, OBS_NAMES
 from csched.params import CONTROLLERS
 
 from .cgen import DEFAULT_PREFIX, c_array, c_int, check_prefix
+from .model import ExportModel, as_model
 from .render import render
-from .weights import Dense, dense_layers, source_sha256
+from .weights import Dense
+
+if TYPE_CHECKING:  # the policy file's class: torch, which running a bundle needs not
+    from csched.artifact import PolicyArtifact
 
 HEADER_FORMAT_VERSION = 2
 """Version of the generated C API; bump when a function or macro changes meaning."""
@@ -70,11 +74,14 @@ def _numbers_text(int8: bool) -> str:
 
 
 def generate_c_header(
-    artifact: PolicyArtifact, prefix: str = DEFAULT_PREFIX, int8: bool = False
+    source: PolicyArtifact | ExportModel, prefix: str = DEFAULT_PREFIX, int8: bool = False
 ) -> str:
-    """The header text for `artifact`: pure, and byte-identical for the same policy and options."""
+    """The header text for a policy (or its export model): pure, and byte-identical for the same
+    policy and options."""
     p = check_prefix(prefix)
-    layers = dense_layers(artifact, int8)
+    model = as_model(source)
+    artifact = model.artifact
+    layers = model.layers(int8)
     is_force = artifact.action_kind == "force"
     plant = artifact.plant
     period_us = round(plant.period * 1e6)
@@ -90,7 +97,7 @@ def generate_c_header(
         version=__version__,
         format_version=HEADER_FORMAT_VERSION,
         name=artifact.name,
-        sha=source_sha256(artifact),
+        sha=model.sha256,
         arch="-".join(str(s) for s in artifact.policy.sizes),
         activation=artifact.policy.activation,
         numbers=_numbers_text(int8),
@@ -113,13 +120,13 @@ def generate_c_header(
 
 
 def write_c_header(
-    artifact: PolicyArtifact,
+    source: PolicyArtifact | ExportModel,
     out_dir: str | Path,
     prefix: str = DEFAULT_PREFIX,
     int8: bool = False,
 ) -> Path:
     """Write `<out_dir>/<prefix>.h` atomically and return its path."""
-    text = generate_c_header(artifact, prefix, int8)
+    text = generate_c_header(source, prefix, int8)
     path = Path(out_dir) / f"{check_prefix(prefix)}.h"
     atomic_write_text(path, text)
     return path

@@ -13,9 +13,10 @@ from typing import TYPE_CHECKING, Any
 
 import csched as c
 from csched import cli
+from csched.bundle import Bundle
 from csched.errors import ConfigError
 from csched.progress import progress_bar
-from csched.runtime import as_artifact, backend_names, resolve_fallback
+from csched.runtime import as_source, backend_names, resolve_fallback
 from csched.runtime.can import (
     BusConfig,
     check_trace_path,
@@ -47,7 +48,12 @@ def _parser() -> argparse.ArgumentParser:
         "(1 kHz plant, 100 Hz firmware) and a scheduler node exchange STATE/INDEX frames; the "
         "report compares every episode with the pure simulation and counts every frame.",
     )
-    p.add_argument("policy", nargs="?", type=Path, help="policy file (.pt) from csched-train")
+    p.add_argument(
+        "policy",
+        nargs="?",
+        type=Path,
+        help="policy file (.pt) from csched-train, or a bundle directory (csched-export --to bundle)",
+    )
     p.add_argument(
         "--cleanup",
         action="store_true",
@@ -236,7 +242,7 @@ def _cleanup() -> int:
 def _quantisation(args: argparse.Namespace, json_out: str | Path | None) -> int:
     from .compare import quantisation_cost  # torch and the simulation load from here on
 
-    art = as_artifact(args.policy)
+    art = as_source(args.policy)
     ics = _ics(args)
     with progress_bar(len(ics), "quantisation", "ep", not args.no_progress) as bar:
         out = quantisation_cost(art, ics, args.steps, on_chunk=bar.update)
@@ -254,8 +260,12 @@ def _options(args: argparse.Namespace, json_out: str | Path | None) -> SilOption
         raise ConfigError("--safe-controller must be SM, VF or LQR (the firmware needs one)")
     trace = None if args.trace is None else check_trace_path(args.trace)
     work_dir = None if args.work_dir is None else cli.output_dir(args.work_dir, "--work-dir")
-    as_artifact(args.policy)  # the policy's contents: torch loads from here on
-    if args.backend == PIL_BACKEND:
+    pil = args.backend == PIL_BACKEND
+    if isinstance(as_source(args.policy), Bundle) and pil:  # the contents: torch may load here
+        raise ConfigError(
+            f"--backend {PIL_BACKEND} builds the firmware from the policy file: give the .pt"
+        )
+    if pil:
         from .pil import pil_bus
 
         bus, netns = pil_bus(args.interface, args.netns, args.mode), False
@@ -293,7 +303,8 @@ def _main(argv: Sequence[str] | None) -> int:
         return _cleanup()
     if args.policy is None:
         raise ConfigError("give a POLICY file (or --cleanup)")
-    cli.input_file(args.policy, "policy file")
+    if not args.policy.is_dir():  # a bundle is a directory, checked when it is loaded
+        cli.input_file(args.policy, "policy file")
     json_out = cli.check_json_option(args.json)
     if args.quantisation:
         return _quantisation(args, json_out)

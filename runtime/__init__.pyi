@@ -1,9 +1,11 @@
 """Static interface of csched.runtime (runtime/__init__.py loads these names lazily)."""
 
-from .backend_torch import TorchBackend
 from .backends import (
     Backend,
+    PolicySource,
+    TorchBackend,
     as_artifact,
+    as_source,
     backend_names,
     make_backend,
     register_backend,
@@ -45,10 +47,12 @@ __all__ = [
     "MissGuard",
     "MonotonicClock",
     "PlantLoop",
+    "PolicySource",
     "RealtimeOptions",
     "TickRecord",
     "TorchBackend",
     "as_artifact",
+    "as_source",
     "backend_names",
     "histogram_us",
     "inject_delay",

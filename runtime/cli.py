@@ -1,5 +1,6 @@
 """`csched-run POLICY --backend c|onnx|torch`: the scheduler closed loop in real time against the
-local plant, with the control outcome and the deadline statistics."""
+local plant, with the control outcome and the deadline statistics. POLICY is a policy file (.pt)
+or an export bundle (csched.bundle: no torch, jinja2 or compiler needed for c and onnx)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from csched.iofiles import atomic_write_text
 from csched.progress import progress_bar
 from csched.shutdown import Terminated, signals_as_exceptions
 
-from .backends import as_artifact, backend_names, make_backend
+from .backends import PolicySource, as_source, backend_names, make_backend
 from .deadline import HOLD
 from .loop import FixedStepLoop
 from .realtime import RealtimeOptions
@@ -37,7 +38,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Run a scheduler policy closed loop in real time against the local plant "
         "simulation and report the control outcome and every deadline.",
     )
-    p.add_argument("policy", type=Path, help="policy file (.pt) written by csched-train")
+    p.add_argument(
+        "policy",
+        type=Path,
+        help="policy file (.pt) written by csched-train, or a bundle directory (csched-export "
+        "--to bundle)",
+    )
     p.add_argument("--backend", choices=backend_names(), default="c", help="default: c")
     period = cli.finite_float(0, MAX_PERIOD_MS, low_open=True)
     p.add_argument("--period-ms", type=period, default=10.0, help="control period (default 10)")
@@ -168,7 +174,8 @@ def _main(argv: Sequence[str] | None) -> int:
     ticks_out = None if args.ticks is None else cli.output_file(args.ticks, "--ticks")
     work_dir = None if args.work_dir is None else cli.output_dir(args.work_dir, "--work-dir")
     ics = c.load_ics(args.ics) if args.ics else None
-    cli.input_file(args.policy, "policy file")
+    if not args.policy.is_dir():  # a bundle is a directory, checked when it is loaded
+        cli.input_file(args.policy, "policy file")
     loop = FixedStepLoop(
         args.period_ms / 1e3,
         None if args.budget_ms is None else args.budget_ms / 1e3,
@@ -178,7 +185,7 @@ def _main(argv: Sequence[str] | None) -> int:
         spin_s=args.spin_us / 1e6,
         realtime=RealtimeOptions(args.cpu, args.rt_priority, not args.no_gc_freeze),
     )
-    artifact = as_artifact(args.policy)
+    artifact = as_source(args.policy)
     try:
         with signals_as_exceptions():
             # without --work-dir a backend builds in its own temp dir and removes it once loaded
@@ -206,7 +213,7 @@ def _run(
     loop: FixedStepLoop,
     backend: Any,
     ics: Any,
-    artifact: c.PolicyArtifact,
+    artifact: PolicySource,
 ) -> ClosedLoopResult:
     from .closed_loop import run_closed_loop  # the plant and the scheduler code
 
