@@ -4,8 +4,9 @@ the ICs, write the table, JSON, CSV files and plots (torch and the benchmark loa
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager, nullcontext, suppress
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -14,6 +15,7 @@ import numpy as np
 import csched as c
 from csched import cli
 from csched.errors import ConfigError
+from csched.iofiles import check_regular_target, is_disk_full
 from csched.shutdown import signal_of
 
 from . import scenarios
@@ -64,6 +66,15 @@ def _trajectory_writer(
     return TrajectoryWriter(directory, ics, c.DEFAULT_PLANT.episode_steps)
 
 
+COSTS_PNG = "costs.png"
+
+
+def _plot_paths(out: Path, scheduler: str) -> tuple[Path, Path]:
+    """Where the reference-episode and ICs-by-outcome plots of `scheduler` go under --out."""
+    stem = file_stem(scheduler)
+    return out / f"reference_{stem}.png", out / f"ics_{stem}.png"
+
+
 class Run:
     """One `csched-eval` invocation: checked outputs, the schedulers, and what is done so far."""
 
@@ -79,16 +90,30 @@ class Run:
         self.progress = not args.quiet
         oracle = {"replan": args.oracle_replan, "holds": args.oracle_holds}
         self.loaded = load_schedulers(args.schedulers, {**oracle, "progress": self.progress})
+        for path in self._out_files():  # refused now, not after the benchmark ran
+            check_regular_target(path)
         n = len(self.ics)
         self.perturb = self.scenario.perturbation(n, args.scenario_seed) if self.scenario else {}
         self.clean: list[EvalResult] | None = [] if self.scenario else None
         self.results: list[EvalResult] = []
         self.table: TextIO = cli.text_output(self.json)
+        self.written: list[Path] = []
+        """The files and directories this run wrote: removed again when the disk fills up."""
+        self.made_out = self.out is not None and not self.out.exists()
         if self.out is not None:
             try:
                 self.out.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise ConfigError(f"--out {self.out}: cannot create ({exc.strerror})") from exc
+
+    def _out_files(self) -> list[Path]:
+        """The files --out will hold."""
+        if self.out is None:
+            return []
+        files = [self.out / COSTS_PNG]
+        for entry in self.loaded:
+            files += [episodes_csv_path(self.out, entry.name), *_plot_paths(self.out, entry.name)]
+        return files
 
     def evaluate(self, entry: LoadedScheduler) -> None:
         """Clean run (for a scenario), the run itself, and its per-episode files."""
@@ -105,8 +130,11 @@ class Run:
                 **kw,
                 **self.perturb,
             )
+        if writer is not None:
+            self.written.append(writer.directory)
         if self.out is not None:
-            write_episodes_csv(result, episodes_csv_path(self.out, result.scheduler))
+            self.written.append(episodes_csv_path(self.out, result.scheduler))
+            write_episodes_csv(result, self.written[-1])
         self.results.append(result)
 
     def title(self) -> str:
@@ -147,6 +175,8 @@ class Run:
             self.results, max_episodes=self.args.json_episodes, episodes_dir=self.out, **meta
         )
         cli.write_json(self.json, doc)
+        if isinstance(self.json, Path):
+            self.written.append(self.json)
 
     def plots(self) -> None:
         """The reference trajectory and ICs-by-outcome per scheduler, one cost histogram for all."""
@@ -155,11 +185,23 @@ class Run:
         if self.out is None:
             return
         for r, entry in zip(self.results, self.loaded, strict=True):
-            stem = file_stem(r.scheduler)
+            reference_png, ics_png = _plot_paths(self.out, r.scheduler)
             ref = reference_trajectory(entry)
-            plots.plot_reference(r.scheduler, ref, self.out / f"reference_{stem}.png")
-            plots.plot_ics(r, self.out / f"ics_{stem}.png")
-        plots.plot_costs(self.results, self.out / "costs.png")
+            self.written.append(plots.plot_reference(r.scheduler, ref, reference_png))
+            self.written.append(plots.plot_ics(r, ics_png))
+        self.written.append(plots.plot_costs(self.results, self.out / COSTS_PNG))
+
+    def discard(self) -> None:
+        """Remove what this run wrote (and --out if it made it): after a full disk, an output
+        set with files missing would pass for a whole one."""
+        for path in self.written:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+        if self.made_out and self.out is not None:
+            with suppress(OSError):
+                self.out.rmdir()
 
 
 def execute(args: argparse.Namespace) -> int:
@@ -178,9 +220,16 @@ def execute(args: argparse.Namespace) -> int:
     except BaseException as exc:  # Ctrl-C or SIGTERM (or Ray's re-wrap of either)
         if run.results and signal_of(exc) is not None:  # keep what is done: table and JSON
             run.report()
+        elif is_disk_full(exc):
+            run.discard()
         raise
-    run.report()
-    run.plots()
+    try:
+        run.report()
+        run.plots()
+    except BaseException as exc:
+        if is_disk_full(exc):
+            run.discard()
+        raise
     written = [str(p) for p in (run.json, run.out) if p is not None and p != cli.STDOUT]
     if written:
         print(f"wrote {', '.join(written)}", file=sys.stderr)

@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from csched.errors import ConfigError
+from csched.ray_address import check_address
 
 BUILTIN_NAMES = ("sm", "vf", "lqr", "heuristic", "oracle")
 """The built-in schedulers `csched-eval` takes by name (`loading.BUILTINS` builds them)."""
@@ -54,8 +55,10 @@ def add_executor_options(parser: argparse.ArgumentParser) -> None:
 
 
 def check_executor(args: argparse.Namespace) -> None:
-    """Refuse executor flags that do not go together."""
+    """Refuse executor flags that do not go together, and a Ray address where no head answers."""
     if args.executor == "local" and args.address:
         raise ConfigError("--address needs --executor ray")
     if args.executor == "ray" and args.keep_trajectories:
         raise ConfigError("--keep-trajectories writes trajectories locally: drop --executor ray")
+    if args.executor == "ray":
+        check_address(args.address)  # a dead address in a few seconds, before Ray loads

@@ -12,13 +12,13 @@ from __future__ import annotations
 import re
 import shutil
 import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from csched.errors import OperationError
+from csched.scratch import scratch_dir
 
 from .cgen import c_array, c_float_or_special, check_prefix
 from .cheader import DEFAULT_PREFIX
@@ -36,6 +36,8 @@ TARGET_FLAGS = [*CPU_FLAGS, "-std=c99", "-ffunction-sections", "-fdata-sections"
 CALIBRATION_LOOPS = 200_000
 """The calibration loop runs 2 instructions (subs, bne) per pass."""
 SIZE_ENTRIES = ("step_held", "step")
+RUN_SCRATCH, SIZE_SCRATCH = "csched-m4-", "csched-m4-size-"
+"""The prefixes of the QEMU run's and the size build's scratch directories (`csched.scratch`)."""
 """What the size unit can call: step_held (what a firmware calls, the default) or step."""
 
 
@@ -66,6 +68,7 @@ class TargetRun:
     nonfinite_held_rows: np.ndarray  # the probes' held rows, as in csched.export.nonfinite
     step_instructions: float  # per step call
     step_held_instructions: float  # per step_held call, each with the index returned before
+    fused: bool  # the header's P_FUSED on the target: one rounding per multiply-add
 
 
 def missing_tools() -> list[str]:
@@ -84,8 +87,8 @@ def target_size(
     p = check_prefix(prefix)
     if entry not in SIZE_ENTRIES:
         raise OperationError(f"entry must be one of {', '.join(SIZE_ENTRIES)}, got {entry!r}")
-    with tempfile.TemporaryDirectory(prefix="csched-m4-size-") as tmp:
-        return _size_in(Path(header), p, Path(tmp), opt, entry)
+    with scratch_dir(SIZE_SCRATCH) as tmp:
+        return _size_in(Path(header), p, tmp, opt, entry)
 
 
 def _size_in(header: Path, p: str, work: Path, opt: str, entry: str) -> TargetSize:
@@ -132,11 +135,8 @@ def run_on_target(
     is_force = f"#define {p.upper()}_IS_FORCE_POLICY 1" in header.read_text()
     s32 = np.asarray(states, dtype=np.float32)
     probes = nonfinite_states()
-    with tempfile.TemporaryDirectory(prefix="csched-m4-", dir=work_dir) as tmp:
-        work = Path(tmp)
+    with scratch_dir(RUN_SCRATCH, work_dir) as work:
         shutil.copy(header, work / f"{p}.h")
-        (work / "link.ld").write_text(render("m4_link.ld.j2"))
-        (work / "startup.c").write_text(render("m4_startup.c.j2"))
         main_c = render(
             "m4_main.c.j2",
             p=p,
@@ -151,52 +151,45 @@ def run_on_target(
             ),
         )
         (work / "main.c").write_text(main_c)
-        run_tool(
-            [
-                ARM_CC,
-                *TARGET_FLAGS,
-                opt,
-                "-Wall",
-                "-Wextra",
-                "-Werror",
-                "-T",
-                "link.ld",
-                "--specs=rdimon.specs",
-                "-nostartfiles",
-                "-Wl,--gc-sections",
-                "startup.c",
-                "main.c",
-                "-o",
-                "prog.elf",
-                "-lm",
-            ],
-            work,
-            "cross-compiling the Cortex-M4F test program",
-        )
-        out = run_tool(
-            [
-                QEMU,
-                "-M",
-                MACHINE,
-                "-nographic",
-                "-monitor",
-                "none",
-                "-serial",
-                "none",
-                "-icount",
-                "shift=0",
-                "-semihosting-config",
-                "enable=on,target=native",
-                "-kernel",
-                "prog.elf",
-            ],
-            work,
-            f"{QEMU} -M {MACHINE}",
-            timeout,
-        )
+        out = build_and_boot(work, ["main.c"], opt, "the Cortex-M4F test program", timeout)
         size = target_size(header, p, opt)
         elf_bytes = (work / "prog.elf").stat().st_size
     return _parse(out, len(s32), len(probes), size, elf_bytes, is_force)
+
+
+def build_and_boot(
+    work: Path, sources: list[str], opt: str, what: str, timeout: float, werror: bool = True
+) -> str:
+    """Link `sources` (in `work`) with the vector table and linker script for the mps2-an386,
+    boot the ELF in QEMU under `-icount shift=0` and return what it printed. `werror=False`
+    for code that is not ours (a peer's headers warn under -Wextra)."""
+    (work / "link.ld").write_text(render("m4_link.ld.j2"))
+    (work / "startup.c").write_text(render("m4_startup.c.j2"))
+    run_tool(
+        [
+            ARM_CC, *TARGET_FLAGS, opt, "-Wall", "-Wextra", *(["-Werror"] if werror else []),
+            "-T", "link.ld",
+            "--specs=rdimon.specs", "-nostartfiles", "-Wl,--gc-sections", "startup.c", *sources,
+            "-o", "prog.elf", "-lm",
+        ],
+        work,
+        f"cross-compiling {what}",
+    )  # fmt: skip
+    return run_tool(
+        [
+            QEMU, "-M", MACHINE, "-nographic", "-monitor", "none", "-serial", "none",
+            "-icount", "shift=0", "-semihosting-config", "enable=on,target=native",
+            "-kernel", "prog.elf",
+        ],
+        work,
+        f"{QEMU} -M {MACHINE}",
+        timeout,
+    )  # fmt: skip
+
+
+def instructions_per_tick(calibration_ticks: int, loops: int) -> float:
+    """SysTick ticks to instructions, from the calibration loop (2 instructions per pass)."""
+    return 2 * loops / max(calibration_ticks, 1)
 
 
 def _bits(text: str) -> float:
@@ -235,9 +228,9 @@ def _parse(
         [[_bits(v) if k % 3 == 2 else int(v) for k, v in enumerate(r[2:])] for r in held_probes]
     )
     held_indices = None if is_force else np.array([r[2:] for r in held], np.int64)
-    t_policy, t_cal, loops, t_step, t_held = (int(v) for v in timing[0][1:])
-    per_tick = 2 * loops / max(t_cal, 1)
+    t_policy, t_cal, loops, t_step, t_held, fused = (int(v) for v in timing[0][1:])
+    per_tick = instructions_per_tick(t_cal, loops)
     return TargetRun(
         indices, outputs, t_policy * per_tick / n, size, elf_bytes, nonfinite, held_indices,
-        nonfinite_held, t_step * per_tick / n, t_held * per_tick / n,
+        nonfinite_held, t_step * per_tick / n, t_held * per_tick / n, bool(fused),
     )  # fmt: skip

@@ -13,20 +13,24 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from contextlib import ExitStack
+from collections.abc import Callable
+from contextlib import ExitStack, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import TracebackType
 
 from csched.artifact import PolicyArtifact
-from csched.errors import ConfigError
+from csched.bundle import MANIFEST
+from csched.errors import ConfigError, DiskFullError
+from csched.iofiles import check_regular_target
 from csched.progress import progress_bar
-from csched.shutdown import deferred_signals
+from csched.scratch import remove_orphans, scratch_dir
 
 from .bundle import check_bundle_target, install_bundle, manifest, write_manifest
 from .cbuild import build_shared
 from .cgen import FORMATS, check_prefix
 from .cheader import DEFAULT_PREFIX, write_c_header
-from .cortexm import missing_tools, target_size
+from .cortexm import RUN_SCRATCH, SIZE_SCRATCH, missing_tools, target_size
 from .cpolicy import CPolicy
 from .model import ExportModel
 from .onnx_export import export_onnx
@@ -36,6 +40,21 @@ from .verify import verify
 
 STAGE_PREFIX = ".csched-export-"
 """The staging directory inside the output directory (removed however the export ends)."""
+BUILD_SCRATCH = "csched-build-"
+"""The private build directory of `--no-cache`, in the temp dir."""
+
+
+def remove_leftovers(out_dir: str | Path) -> list[Path]:
+    """Remove what a killed export left (its process gone): staging directories in `out_dir` and
+    beside it (where `bundle` stages), build and QEMU directories in the temp dir. Returns what
+    was removed."""
+    out = Path(out_dir)
+    removed = remove_orphans(STAGE_PREFIX, out) + remove_orphans(
+        STAGE_PREFIX, out.absolute().parent
+    )
+    for prefix in (BUILD_SCRATCH, RUN_SCRATCH, SIZE_SCRATCH):
+        removed += remove_orphans(prefix)
+    return removed
 
 
 @dataclass
@@ -61,6 +80,23 @@ def _writable_dir(out_dir: Path) -> None:
             f"cannot write to output directory {out_dir}: {exc.strerror or exc}; "
             "pass a writable -o DIR"
         ) from exc
+
+
+def _remove_if_empty(directory: Path) -> None:
+    with suppress(OSError):
+        directory.rmdir()
+
+
+def _naming(out: Path, staging: Path) -> Callable[..., bool]:
+    """An exit callback: a full disk met while staging in `staging` is reported as `out`'s."""
+
+    def name_out(kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> bool:  # fmt: skip
+        if isinstance(exc, DiskFullError) and Path(exc.path).is_relative_to(staging):
+            raise DiskFullError(out) from None
+        return False
+
+    return name_out
 
 
 def export_policy(
@@ -91,25 +127,24 @@ def export_policy(
     whole = to == "bundle"  # the bundle is the directory, renamed in; else files move into it
     if whole:
         check_bundle_target(out)
-    _writable_dir(out.parent if whole else out)
     want_bundle = to in ("bundle", "all")
     want_c, want_onnx = want_bundle or to == "c", want_bundle or to == "onnx"
+    names = [f"{p}.h"] * want_c + [f"{p}.onnx", f"{p}_state.onnx"] * want_onnx
+    names += [f"lib{p}.so", MANIFEST] * (to == "all")
+    for name in names:  # a device node or FIFO there would be replaced by the move
+        check_regular_target(out / name)
+    staging = out.parent if whole else out
+    created = not out.exists()
+    _writable_dir(staging)
+    remove_leftovers(out if out.exists() else staging)
     stages = 1 + want_onnx + (3 if run_verify else 0) + want_bundle
     with ExitStack() as stack:
+        stack.push(_naming(out, staging))  # runs last, as does the next
+        if created:  # a failed export leaves no empty directory of its own making
+            stack.callback(_remove_if_empty, out)
         bar = stack.enter_context(progress_bar(stages, "export", "stage", leave=False))
-        with deferred_signals():  # each directory is the stack's to remove before a signal lands
-            stage = Path(
-                stack.enter_context(
-                    tempfile.TemporaryDirectory(
-                        prefix=STAGE_PREFIX,
-                        dir=out.parent if whole else out,
-                        ignore_cleanup_errors=whole,  # renamed into place when complete
-                    )
-                )
-            )
-            build_dir = None
-            if not cache:
-                build_dir = stack.enter_context(tempfile.TemporaryDirectory(prefix="csched-build-"))
+        stage = stack.enter_context(scratch_dir(STAGE_PREFIX, staging))  # renamed in: `bundle`
+        build_dir = None if cache else stack.enter_context(scratch_dir(BUILD_SCRATCH))
         shipped: list[Path] = []
         bar.set_description("C header")
         model = ExportModel(artifact)  # every writer below takes it: one calibration per export

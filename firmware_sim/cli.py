@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import csched as c
 from csched import cli
-from csched.bundle import Bundle
+from csched.bundle import Bundle, is_bundle
 from csched.errors import ConfigError
 from csched.progress import progress_bar
 from csched.runtime import as_source, backend_names, resolve_fallback
@@ -63,8 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--backend",
         choices=(*backend_names(), PIL_BACKEND),
-        default="torch",
-        help="default: torch; pil: the exported C in firmware on an emulated Cortex-M4F",
+        help="default: torch for a policy file, c for a bundle; pil: the exported C in "
+        "firmware on an emulated Cortex-M4F",
     )
     p.add_argument(
         "--interface",
@@ -305,6 +305,8 @@ def _main(argv: Sequence[str] | None) -> int:
         raise ConfigError("give a POLICY file (or --cleanup)")
     if not args.policy.is_dir():  # a bundle is a directory, checked when it is loaded
         cli.input_file(args.policy, "policy file")
+    if args.backend is None:
+        args.backend = "c" if is_bundle(args.policy) else "torch"
     json_out = cli.check_json_option(args.json)
     if args.quantisation:
         return _quantisation(args, json_out)

@@ -35,6 +35,7 @@ BAD_INPUT = [
     ("csched-eval", ["no-such-policy.pt"]),
     ("csched-eval", ["vf", "--ic", "ics.csv"]),  # an abbreviation of --ics is not --ics
     ("csched-eval", ["vf", "--address", "127.0.0.1:1"]),
+    ("csched-eval", ["vf", "--executor", "ray", "--address", "127.0.0.1:1"]),  # no head there
     ("csched-export", ["no-such-policy.pt"]),
     ("csched-export", ["models/cem.pt", "--name", "1bad"]),
     ("csched-run", ["models/cem.pt", "--dur", "1"]),

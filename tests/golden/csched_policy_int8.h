@@ -42,6 +42,10 @@
  * csched_policy_step returns CSCHED_POLICY_NO_INDEX and sets *force = 0.0f, csched_policy_select returns
  * CSCHED_POLICY_NO_INDEX and csched_policy_force returns 0.0f; csched_policy_step_held and csched_policy_select_held
  * do the same, whatever the previous index.
+ * csched_policy_step always returns the index csched_policy_select returns, and csched_policy_step_held the one
+ * csched_policy_select_held returns: NO_INDEX for a non-finite state or non-finite logits. Where the
+ * chosen controller's law alone overflows (a finite state beyond the float range of the law,
+ * e.g. dtheta = 3e38), they return that index with *force = 0.0f.
  * No function returns a NaN or infinite force.
  * The checks test the float's bits, so they hold under -ffast-math too.
  */
@@ -69,7 +73,7 @@ extern "C" {
 #define CSCHED_POLICY_SM 0
 #define CSCHED_POLICY_VF 1
 #define CSCHED_POLICY_LQR 2
-#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, or a non-finite state */
+#define CSCHED_POLICY_NO_INDEX (-1) /* no controller: a force policy, a non-finite state, or non-finite logits */
 #define CSCHED_POLICY_HYSTERESIS 0.0f /* held-selection margin on the logits (csched_policy_select_held); 0.0f: the plain argmax */
 
 /* Timing and limits of the source plant (docs/model.md §2). */
@@ -93,6 +97,25 @@ extern "C" {
 #define CSCHED_POLICY_SM_MASS 0.7f /* M + m, cart and pole [kg] */
 #define CSCHED_POLICY_SM_FRICTION 0.1f /* b, cart friction [kg/s] */
 #define CSCHED_POLICY_SM_COS_MIN 1e-3f /* below this |cos theta| (pole horizontal) the model term is 0 */
+
+/* The network's multiply-adds. On an ARMv7E-M or ARMv8-M core with a single-precision FPU
+ * (Cortex-M4F, M7, M33) the dense layers are inline assembly (VLDM, VFMA); define
+ * CSCHED_POLICY_NO_ASM to use the C loops there too (same results, more instructions). */
+#if defined(__GNUC__) && defined(__thumb2__) && defined(__ARM_FP) && ((__ARM_FP) & 4) \
+    && (defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_8M_MAIN__)) && !defined(CSCHED_POLICY_NO_ASM)
+#define CSCHED_POLICY_KERNEL_ASM 1
+#else
+#define CSCHED_POLICY_KERNEL_ASM 0
+#endif
+/* 1 when each multiply-add of the network rounds once (fmaf: a target with FMA hardware, such as
+ * the Cortex-M4F or x86 with -mfma), 0 when the product and the sum round separately. Every
+ * output is b[o] + w[o][0] x[0] + w[o][1] x[1] + ... accumulated in that order either way. */
+#if CSCHED_POLICY_KERNEL_ASM || defined(FP_FAST_FMAF) || defined(__FP_FAST_FMAF) || defined(__FMA__) \
+    || defined(__ARM_FEATURE_FMA)
+#define CSCHED_POLICY_FUSED 1
+#else
+#define CSCHED_POLICY_FUSED 0
+#endif
 
 #ifdef CSCHED_POLICY_STATIC
 #define CSCHED_POLICY_API static inline
@@ -126,7 +149,7 @@ CSCHED_POLICY_API void csched_policy_logits(const float obs[CSCHED_POLICY_N_OBS]
  * The controller the policy picks: observe, logits, argmax (the lowest index wins a tie).
  * @param[in] state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @return CSCHED_POLICY_SM (0), CSCHED_POLICY_VF (1) or CSCHED_POLICY_LQR (2);
- *         CSCHED_POLICY_NO_INDEX for a non-finite state
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_select(const float state[4]);
 
@@ -139,7 +162,7 @@ CSCHED_POLICY_API int32_t csched_policy_select(const float state[4]);
  * @param[in] previous  the index this function returned at the previous period of the same
  *                      episode; CSCHED_POLICY_NO_INDEX (or any value outside 0..2) gives the argmax
  * @return CSCHED_POLICY_SM (0), CSCHED_POLICY_VF (1) or CSCHED_POLICY_LQR (2);
- *         CSCHED_POLICY_NO_INDEX for a non-finite state
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_t previous);
 
@@ -155,7 +178,9 @@ CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
  * One control period: select a controller and compute its clipped force.
  * @param[in]  state  x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[out] force  the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
- * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
+ *                    (and where the controller's law gives no finite value)
+ * @return what csched_policy_select returns: the chosen index (0 = SM, 1 = VF, 2 = LQR);
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force);
 
@@ -165,7 +190,9 @@ CSCHED_POLICY_API int32_t csched_policy_step(const float state[4], float *force)
  * @param[in]  state     x [m], dx [m/s], theta [rad], dtheta [rad/s]
  * @param[in]  previous  the index returned last period, or CSCHED_POLICY_NO_INDEX
  * @param[out] force     the force to apply [N], within +-CSCHED_POLICY_F_MAX; 0.0f for a non-finite state
- * @return the chosen index (0 = SM, 1 = VF, 2 = LQR); CSCHED_POLICY_NO_INDEX for a non-finite state
+ *                       (and where the controller's law gives no finite value)
+ * @return what csched_policy_select_held returns for the same state and previous index;
+ *         CSCHED_POLICY_NO_INDEX for a non-finite state or non-finite logits
  */
 CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t previous, float *force);
 
@@ -210,31 +237,11 @@ static const float csched_policy_B0[8] = {
     -0.5460094f, 0.24586348f
 };
 
-static const float csched_policy_W1[8][3] = {
-    {
-        -0.832f, -0.099f, -0.403f
-    },
-    {
-        0.665f, 0.593f, 0.344f
-    },
-    {
-        0.574f, -0.539f, -0.601f
-    },
-    {
-        -0.521f, -0.896f, 0.884f
-    },
-    {
-        0.753f, -0.191f, -0.27f
-    },
-    {
-        -0.883f, -0.603f, -0.789f
-    },
-    {
-        -0.328f, -0.818f, 0.258f
-    },
-    {
-        -0.699f, 0.161f, 0.854f
-    }
+static const float csched_policy_W1[24] = {
+    -0.832f, -0.099f, -0.403f, 0.665f, 0.593f, 0.344f,
+    0.574f, -0.539f, -0.601f, -0.521f, -0.896f, 0.884f,
+    0.753f, -0.191f, -0.27f, -0.883f, -0.603f, -0.789f,
+    -0.328f, -0.818f, 0.258f, -0.699f, 0.161f, 0.854f
 };
 static const float csched_policy_B1[3] = {
     -0.119f, 0.909f, -0.0f
@@ -272,21 +279,90 @@ static inline void csched_policy_dense_q8(const int8_t *q, const float *s, const
     }
 }
 
-/* out = b + sum_i in[i] * w[i][:]; w is input-major so the inner loop runs over outputs. */
-static inline void csched_policy_dense(const float *w, const float *b, const float *in, float *out,
-    int32_t n_in, int32_t n_out)
+/* out[o] = b[o] + w[o][0] in[0] + w[o][1] in[1] + ..., summed in that order; w holds blocks of
+ * `block` outputs, each input-major (the order the assembly kernel reads it). The loop over a
+ * block's outputs is innermost, so compilers vectorise it without reordering any sum. */
+#ifdef __cplusplus
+#define CSCHED_POLICY_RESTRICT
+#else
+#define CSCHED_POLICY_RESTRICT restrict
+#endif
+static inline void csched_policy_dense(const float *CSCHED_POLICY_RESTRICT w, const float *CSCHED_POLICY_RESTRICT b,
+    const float *CSCHED_POLICY_RESTRICT in, float *CSCHED_POLICY_RESTRICT out, int32_t n_in, int32_t n_out,
+    int32_t block)
 {
-    int32_t i, o;
-    for (o = 0; o < n_out; ++o) {
-        out[o] = b[o];
+#if defined(__clang__) && !CSCHED_POLICY_FUSED
+#pragma clang fp contract(off)
+#endif
+    const int32_t full = n_out - n_out % block;
+    int32_t i, j, o0;
+    for (o0 = 0; o0 < n_out; ++o0) {
+        out[o0] = b[o0];
     }
     for (i = 0; i < n_in; ++i) {
         const float xi = in[i];
-        const float *row = w + i * n_out;
-        for (o = 0; o < n_out; ++o) {
-            out[o] += row[o] * xi;
+        for (o0 = 0; o0 < n_out; o0 += block) {
+            const int32_t nb = o0 < full ? block : n_out - full;
+            const float *row = w + o0 * n_in + i * nb;
+            float *acc = out + o0;
+            for (j = 0; j < nb; ++j) {
+#if CSCHED_POLICY_FUSED
+                acc[j] = fmaf(row[j], xi, acc[j]);
+#else
+                acc[j] = acc[j] + row[j] * xi;
+#endif
+            }
         }
     }
+}
+
+/* Layer 1: 8 -> 3, 3 sums in registers, 7 inputs per pass. */
+static inline void csched_policy_layer1(const float *in, float *out)
+{
+#if CSCHED_POLICY_KERNEL_ASM
+    const float *w = csched_policy_W1;
+    const float *b = csched_policy_B1;
+    float *o = out;
+    const float *xp;
+    int32_t n, nb;
+    __asm__ volatile(
+        "vldmia %[b]!, {s0-s2}\n\t"
+        "mov %[xp], %[x]\n\t"
+        "vldmia %[xp]!, {s3-s9}\n\t"
+        "vldmia %[w]!, {s10-s30}\n\t"
+        "vfma.f32 s0, s10, s3\n\t"
+        "vfma.f32 s1, s11, s3\n\t"
+        "vfma.f32 s2, s12, s3\n\t"
+        "vfma.f32 s0, s13, s4\n\t"
+        "vfma.f32 s1, s14, s4\n\t"
+        "vfma.f32 s2, s15, s4\n\t"
+        "vfma.f32 s0, s16, s5\n\t"
+        "vfma.f32 s1, s17, s5\n\t"
+        "vfma.f32 s2, s18, s5\n\t"
+        "vfma.f32 s0, s19, s6\n\t"
+        "vfma.f32 s1, s20, s6\n\t"
+        "vfma.f32 s2, s21, s6\n\t"
+        "vfma.f32 s0, s22, s7\n\t"
+        "vfma.f32 s1, s23, s7\n\t"
+        "vfma.f32 s2, s24, s7\n\t"
+        "vfma.f32 s0, s25, s8\n\t"
+        "vfma.f32 s1, s26, s8\n\t"
+        "vfma.f32 s2, s27, s8\n\t"
+        "vfma.f32 s0, s28, s9\n\t"
+        "vfma.f32 s1, s29, s9\n\t"
+        "vfma.f32 s2, s30, s9\n\t"
+        "vldmia %[xp]!, {s3}\n\t"
+        "vldmia %[w]!, {s4-s6}\n\t"
+        "vfma.f32 s0, s4, s3\n\t"
+        "vfma.f32 s1, s5, s3\n\t"
+        "vfma.f32 s2, s6, s3\n\t"
+        "vstmia %[o]!, {s0-s2}\n\t"
+        : [w] "+r"(w), [b] "+r"(b), [o] "+r"(o), [xp] "=&r"(xp), [n] "=&r"(n), [nb] "=&r"(nb)
+        : [x] "r"(in)
+        : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "s15", "s16", "s17", "s18", "s19", "s20", "s21", "s22", "s23", "s24", "s25", "s26", "s27", "s28", "s29", "s30", "cc", "memory");
+#else
+    csched_policy_dense(csched_policy_W1, csched_policy_B1, in, out, 8, 3, 3);
+#endif
 }
 
 /* Hidden-layer activation (relu), in place. */
@@ -323,8 +399,9 @@ static inline float csched_policy_sliding_mode(const float s[4])
     return u_hat + CSCHED_POLICY_SM_GAMMA * sat;
 }
 
-/* The clipped force of a valid controller in *u; 0 (and *u = 0) if the law gave no finite value. */
-static inline int32_t csched_policy_law(int32_t index, const float state[4], float *u)
+/* The clipped force of controller `index` in *u; 0.0f for any other index, and where the law
+ * gives no finite value. */
+static inline void csched_policy_law(int32_t index, const float state[4], float *u)
 {
     float f;
     switch (index) {
@@ -335,7 +412,7 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
     }
     if (!csched_policy_finite(f)) {
         *u = 0.0f;
-        return 0;
+        return;
     }
     if (f > CSCHED_POLICY_F_MAX) {
         f = CSCHED_POLICY_F_MAX;
@@ -343,7 +420,6 @@ static inline int32_t csched_policy_law(int32_t index, const float state[4], flo
         f = -CSCHED_POLICY_F_MAX;
     }
     *u = f;
-    return 1;
 }
 
 CSCHED_POLICY_API int32_t csched_policy_state_is_finite(const float state[4])
@@ -366,14 +442,14 @@ CSCHED_POLICY_API void csched_policy_logits(const float obs[CSCHED_POLICY_N_OBS]
     float h0[8];
     csched_policy_dense_q8(&csched_policy_Q0[0][0], csched_policy_S0, csched_policy_B0, obs, h0, 5, 8);
     csched_policy_activate(h0, 8);
-    csched_policy_dense(&csched_policy_W1[0][0], csched_policy_B1, h0, logits, 8, 3);
+    csched_policy_layer1(h0, logits);
 }
 
 CSCHED_POLICY_API float csched_policy_force(int32_t index, const float state[4])
 {
     float u = 0.0f;
     if (csched_policy_state_is_finite(state)) {
-        (void)csched_policy_law(index, state, &u);
+        csched_policy_law(index, state, &u);
     }
     return u;
 }
@@ -422,13 +498,14 @@ CSCHED_POLICY_API int32_t csched_policy_select_held(const float state[4], int32_
     return best;
 }
 
-/* The clipped force of controller `index` in *force and the index; NO_INDEX and 0.0f if there
- * is none (NO_INDEX given, or the law gave no finite value). */
+/* The index, and in *force the clipped force of that controller: 0.0f for NO_INDEX, and where
+ * its law gives no finite value (the index is kept, so step and select always agree). */
 static inline int32_t csched_policy_apply(int32_t index, const float state[4], float *force)
 {
-    if (index == CSCHED_POLICY_NO_INDEX || !csched_policy_law(index, state, force)) {
+    if (index == CSCHED_POLICY_NO_INDEX) {
         *force = 0.0f;
-        return CSCHED_POLICY_NO_INDEX;
+    } else {
+        csched_policy_law(index, state, force);
     }
     return index;
 }
