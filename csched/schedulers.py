@@ -4,7 +4,7 @@ the trained network's scheduler, `PolicyScheduler`, lives beside it in `csched.p
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -12,6 +12,9 @@ from .errors import ConfigError
 from .params import CONTROLLERS, PlantParams
 from .plant import DEFAULT_PLANT
 from .reward import preference_scores
+
+if TYPE_CHECKING:
+    pass
 
 
 @runtime_checkable

@@ -14,11 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from csched import cli
-from csched.artifact import load_policy
 from csched.errors import ConfigError
 
-from .cheader import DEFAULT_PREFIX
-from .pipeline import FORMATS, export_policy, remove_leftovers
+from .cgen import DEFAULT_PREFIX, FORMATS, check_prefix
 from .states import N_STATES
 
 PROG = "csched-export"
@@ -75,6 +73,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _cleanup(out_dir: Path) -> int:
+    from .pipeline import remove_leftovers
+
     removed = remove_leftovers(out_dir)
     for path in removed:
         print(f"removed {path}")
@@ -93,6 +93,12 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.policy is None:
         raise ConfigError("give a POLICY file (or --cleanup)")
     json_target = cli.check_json_option(args.json)
+    check_prefix(args.name)
+    cli.input_file(args.policy, "policy file")
+    from csched.artifact import load_policy  # torch, onnx and the compilers load from here on
+
+    from .pipeline import export_policy
+
     artifact = load_policy(args.policy)
     result = export_policy(
         artifact,
@@ -110,11 +116,11 @@ def _main(argv: Sequence[str] | None) -> int:
         "policy_sha256": artifact.sha256,
         "digest": artifact.digest,
     }
+    print(f"loaded {args.policy} (digest {artifact.digest})", file=sys.stderr, flush=True)
     if result.summary is not None:
         print(result.summary.table(), file=cli.text_output(json_target))
         doc.update(result.summary.to_dict())
     cli.write_json(json_target, {**doc, "files": [str(f) for f in result.files]})
-    print(f"loaded {args.policy} (digest {artifact.digest})", file=sys.stderr)
     for path in result.files:
         print(f"wrote {path}", file=sys.stderr)
     if not result.passed:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import tempfile
 from collections.abc import Callable
 from contextlib import ExitStack, suppress
@@ -20,17 +19,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 
-from tqdm import tqdm
-
 from csched.artifact import PolicyArtifact
 from csched.bundle import MANIFEST
 from csched.errors import ConfigError, DiskFullError
 from csched.iofiles import check_regular_target
+from csched.progress import progress_bar
 from csched.scratch import remove_orphans, scratch_dir
 
 from .bundle import check_bundle_target, install_bundle, manifest, write_manifest
 from .cbuild import build_shared
-from .cgen import check_prefix
+from .cgen import FORMATS, check_prefix
 from .cheader import DEFAULT_PREFIX, write_c_header
 from .cortexm import RUN_SCRATCH, SIZE_SCRATCH, missing_tools, target_size
 from .cpolicy import CPolicy
@@ -40,7 +38,6 @@ from .reports import VerifySummary
 from .states import N_STATES
 from .verify import verify
 
-FORMATS = ("c", "onnx", "bundle", "all")
 STAGE_PREFIX = ".csched-export-"
 """The staging directory inside the output directory (removed however the export ends)."""
 BUILD_SCRATCH = "csched-build-"
@@ -145,9 +142,7 @@ def export_policy(
         stack.push(_naming(out, staging))  # runs last, as does the next
         if created:  # a failed export leaves no empty directory of its own making
             stack.callback(_remove_if_empty, out)
-        bar = stack.enter_context(
-            tqdm(total=stages, desc="export", file=sys.stderr, leave=False, disable=None)
-        )
+        bar = stack.enter_context(progress_bar(stages, "export", "stage", leave=False))
         stage = stack.enter_context(scratch_dir(STAGE_PREFIX, staging))  # renamed in: `bundle`
         build_dir = None if cache else stack.enter_context(scratch_dir(BUILD_SCRATCH))
         shipped: list[Path] = []

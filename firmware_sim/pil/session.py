@@ -24,7 +24,7 @@ from csched.export.cortexm import missing_tools
 from csched.runtime.can import BusConfig, make_config
 from csched.shutdown import deferred_signals
 
-from ..config import SilOptions
+from ..config import PIL_BACKEND, SilOptions
 from ..node import NodeConfig, run_plant
 from ..processes import Episode
 from ..report import SilReport
@@ -36,7 +36,7 @@ from .target import scheduler_stats
 if TYPE_CHECKING:
     from csched.artifact import PolicyArtifact
 
-BACKEND = "pil"
+BACKEND = PIL_BACKEND
 TOOLS_HINT = "apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
 
 

@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from csched.artifact import load_policy_file
 from csched.errors import ConfigError, CschedError
 from csched.iofiles import atomic_write_bytes, atomic_write_text, json_safe
 from csched.metrics import mean_ci95
@@ -107,6 +106,8 @@ def record_trial(out: Path, trial: Trial, outcome: Mapping[str, Any]) -> dict[st
             atomic_write_bytes(target, data)
     row = trial_row(trial, outcome)
     if _regular_file(directory / POLICY):
+        from csched.artifact import load_policy_file  # torch: not before the arguments are checked
+
         try:
             art = load_policy_file(directory / POLICY)
         except CschedError as exc:  # a trial whose policy does not load did not succeed
@@ -138,6 +139,8 @@ def finished_row(out: Path, trial: Trial) -> tuple[dict[str, Any] | None, str | 
     policy = directory / POLICY
     if not _regular_file(policy):
         return None, f"{policy} is missing or not a regular file"
+    from csched.artifact import load_policy_file  # torch: not before the arguments are checked
+
     try:
         art = load_policy_file(policy)
     except CschedError as exc:
@@ -242,6 +245,10 @@ def _ci(stat: Mapping[str, Any], fmt: str) -> str:
     return f"{stat['mean']:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
 
+MIN_SEEDS = 3
+"""Below this many finished seeds a configuration's CI is flagged as saying little."""
+
+
 def format_table(doc: Mapping[str, Any]) -> str:
     """Trials, then configurations over seeds, then the errors of failed trials."""
     rows = doc["trials"]
@@ -276,6 +283,12 @@ def format_table(doc: Mapping[str, Any]) -> str:
     if episodes:
         lines.append(
             f"(failures of {episodes} benchmark episodes; mean J with the failure penalty)"
+        )
+    few = [f"{cfg['configuration']} ({cfg['ok']})" for cfg in configs if 0 < cfg["ok"] < MIN_SEEDS]
+    if few:
+        lines.append(
+            f"warning: fewer than {MIN_SEEDS} seeds finished for {', '.join(few)}: a 95 % CI over "
+            "2 seeds uses t = 12.7 (over 1 there is none); run more seeds before comparing"
         )
     failed = [r for r in rows if r["status"] == FAILED]
     if failed:
