@@ -216,10 +216,11 @@ def test_a_run_past_its_time_limit_says_why():
     assert over.startswith("7.0 s >= 5 s; limits are checked between generations, so the one ")
     assert "under way at 5 s ran to its end" in over
     assert Budget(seconds=5).reasons(5.01)["seconds"] == "5.0 s >= 5 s"
+    assert Budget(seconds=0.001).reasons(0.0153)["seconds"].startswith("0.015 s >= 0.001 s; limits")
 
 
 def test_a_time_stopped_es_run_says_the_generation_under_way_finished(tmp_path, capsys):
-    flags = ["--popsize", "4", "--ics", "1", "--box-ics", "0", "--validation-ics", "1"]
+    flags = ["--popsize", "8", "--ics", "10", "--box-ics", "0", "--validation-ics", "1"]
     out, doc = tmp_path / "p.pt", tmp_path / "run.json"
     argv = ["cem", "--budget", "0.001s", *flags, "--hidden", "4", "--no-eval", "--no-progress"]
     assert main([*argv, "--out", str(out), "--json", str(doc)]) == 0

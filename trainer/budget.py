@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
@@ -50,8 +51,9 @@ class Budget:
         pass the limit by up to one of them; the detail says so when it did."""
         out: dict[str, str] = {}
         if self.seconds is not None and elapsed_s >= self.seconds:
-            detail = f"{elapsed_s:.1f} s >= {self.seconds:g} s"
-            if round(elapsed_s, 1) > self.seconds:
+            digits = max(1, -math.floor(math.log10(self.seconds)))  # the limit's own precision
+            detail = f"{elapsed_s:.{digits}f} s >= {self.seconds:g} s"
+            if round(elapsed_s, digits) > self.seconds:
                 detail += (
                     f"; limits are checked between {unit}s, so the one under way at "
                     f"{self.seconds:g} s ran to its end, and the last candidate was then validated"
