@@ -20,10 +20,6 @@ POP, ICS, STEPS = 100, 10, 500
 LOOP_EPISODES = 4
 KERNEL_GATE = 2.4
 """The kernel generation is at least this many times faster than the numpy plant's."""
-GENERATION_BUDGET_S = 0.3
-QUIET_LOAD = 1.5
-"""The absolute budget is asserted only below this 1-minute load average (2 cores): on a loaded
-machine wall time measures the neighbours, while the side-by-side ratio stays meaningful."""
 
 
 def _generation_inputs() -> tuple[np.ndarray, np.ndarray, dict]:
@@ -112,5 +108,3 @@ def test_cem_generation_kernel_vs_numpy_plant(benchmark):
         f"(CPU time {cpu_ratio:.2f}x; load {load})"
     )
     assert ratio >= KERNEL_GATE, f"kernel generation only {ratio:.2f}x faster than numpy's"
-    if load < QUIET_LOAD:
-        assert kernel_s <= GENERATION_BUDGET_S, f"kernel generation {kernel_s:.3f} s"

@@ -47,12 +47,20 @@ class LayerText:
 
 
 def _arrays(p: str, k: int, layer: Dense, variant: Variant) -> str:
-    """Float weights in the kernel's read order (`kernels.blocked_weights`), int8 ones
-    transposed to [in][out] so the inner loop runs over outputs; then the bias."""
+    """Float weights in the kernel's read order (`kernels.blocked_weights`: the assembly's blocks,
+    whole input-major rows for the C loops), int8 ones transposed to [in][out] so the inner loop
+    runs over outputs; then the bias."""
     shape = (layer.n_in, layer.n_out)
     quant = layer.int8
     if quant is None:
         w = c_array("static const float", f"{p}_W{k}", blocked_weights(layer.weight, variant.block))
+        if (
+            variant.block != layer.n_out
+        ):  # the C loops read whole rows: host compilers vectorise them
+            rows = c_array(
+                "static const float", f"{p}_W{k}", blocked_weights(layer.weight, layer.n_out)
+            )
+            w = f"#if {p.upper()}_KERNEL_ASM\n{w}\n#else\n{rows}\n#endif"
     else:
         q = c_array("static const int8_t", f"{p}_Q{k}", quant[0].T.ravel(), shape, 16, c_int)
         w = q + "\n" + c_array("static const float", f"{p}_S{k}", quant[1])

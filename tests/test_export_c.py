@@ -400,7 +400,11 @@ def test_two_file_program_holds_the_weights_once(built, tmp_path, cc, lang):
     inc = headers["index"].parent
     for src in ("policy.c", "main.c"):
         _compile(cc, lang, tmp_path, inc, ["-c", src], src.replace(".c", ".o"))
-    weights = sum(h.read_text().count("f,") for h in headers.values()) * 4  # float literals, B
+    host = [
+        re.sub(r"#if \w+_KERNEL_ASM\n.*?#else\n", "", h.read_text(), flags=re.S)
+        for h in headers.values()
+    ]
+    weights = sum(text.count("f,") for text in host) * 4  # the host build's float literals, B
     assert _rodata(tmp_path, "policy.o") > weights > 30_000  # the weights: in one file ...
     assert _rodata(tmp_path, "main.o") < 1_000  # ... and not in the other
     policy, main = _symbols(tmp_path, "policy.o"), _symbols(tmp_path, "main.o")

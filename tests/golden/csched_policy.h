@@ -211,6 +211,7 @@ CSCHED_POLICY_API int32_t csched_policy_step_held(const float state[4], int32_t 
 extern "C" {
 #endif
 
+#if CSCHED_POLICY_KERNEL_ASM
 static const float csched_policy_W0[40] = {
     0.274f, 0.826f, 0.632f, -0.649f, -0.46f, 0.213f,
     -0.995f, 0.726f, -0.918f, 0.459f, 0.715f, 0.083f,
@@ -220,6 +221,17 @@ static const float csched_policy_W0[40] = {
     -0.73f, 0.779f, 0.294f, 0.371f, 0.443f, 0.868f,
     0.231f, 0.301f, 0.051f, -0.284f
 };
+#else
+static const float csched_policy_W0[40] = {
+    0.274f, 0.826f, 0.632f, -0.649f, -0.943f, -0.233f,
+    0.377f, -0.38f, -0.46f, 0.213f, -0.995f, 0.726f,
+    -0.751f, 0.994f, -0.222f, -0.028f, -0.918f, 0.459f,
+    0.715f, 0.083f, 0.341f, 0.962f, -0.73f, 0.779f,
+    -0.967f, 0.087f, -0.933f, -0.401f, 0.294f, 0.371f,
+    0.443f, 0.868f, 0.627f, 0.87f, 0.459f, -0.155f,
+    0.231f, 0.301f, 0.051f, -0.284f
+};
+#endif
 static const float csched_policy_B0[8] = {
     0.143f, -0.356f, 0.189f, -0.324f, -0.217f, 0.781f,
     -0.546f, 0.246f
@@ -345,7 +357,7 @@ static inline void csched_policy_layer0(const float *in, float *out)
         : [x] "r"(in)
         : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "s15", "s16", "s17", "s18", "s19", "s20", "s21", "s22", "s23", "s24", "s25", "s26", "s27", "s28", "s31", "cc", "memory");
 #else
-    csched_policy_dense(csched_policy_W0, csched_policy_B0, in, out, 5, 8, 4);
+    csched_policy_dense(csched_policy_W0, csched_policy_B0, in, out, 5, 8, 8);
 #endif
 }
 
