@@ -9,7 +9,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import csched as c
 from csched import cli
@@ -28,6 +28,7 @@ from csched.runtime.can import (
 from csched.shutdown import Terminated, signals_as_exceptions
 
 from .config import MODES, PIL_BACKEND, FirmwareConfig, SilOptions
+from .episode_flags import MAX_STEPS, add_episode_flags, episode_ics
 from .faults import parse_faults
 from .runstate import reap_dead_runs
 
@@ -35,8 +36,6 @@ if TYPE_CHECKING:
     from .report import SilReport
 
 PROG = "csched-sil"
-MAX_STEPS = 100_000
-"""`--steps` at most: 1000 s of plant time per episode."""
 MAX_EPISODES_LISTED = 1_000_000
 """`--json-episodes` at most (a listed episode: about 7 kB of memory, 0.8 kB of JSON)."""
 
@@ -80,19 +79,7 @@ def _parser() -> argparse.ArgumentParser:
         help="run both nodes in a loopback-only network namespace made for the run (root); "
         "implied by udp_multicast",
     )
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--ics", type=Path, help="initial conditions CSV (x,dx,theta,dtheta)")
-    src.add_argument(
-        "--n",
-        type=cli.int_in(1, c.BENCHMARK_N),
-        default=50,
-        help=f"the first N benchmark ICs (1..{c.BENCHMARK_N}, default 50)",
-    )
-    p.add_argument(
-        "--steps",
-        type=cli.int_in(1, MAX_STEPS),
-        help="control periods per episode (default: 500 = 5 s)",
-    )
+    add_episode_flags(p)
     p.add_argument("--mode", choices=MODES, default="lockstep", help="default: lockstep")
     p.add_argument(
         "--fault",
@@ -178,12 +165,6 @@ def _bus(args: argparse.Namespace) -> tuple[BusConfig, bool]:
     return bus, netns
 
 
-def _ics(args: argparse.Namespace) -> Any:
-    if args.ics is not None:
-        return c.load_ics(args.ics)
-    return c.benchmark_ics()[: args.n]
-
-
 def _fmt(v: float | None, spec: str = ".1f") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
@@ -257,7 +238,7 @@ def _quantisation(args: argparse.Namespace, json_out: str | Path | None) -> int:
     from .compare import quantisation_cost  # torch and the simulation load from here on
 
     art = as_source(args.policy)
-    ics = _ics(args)
+    ics = episode_ics(args)
     with progress_bar(len(ics), "quantisation", "ep", not args.no_progress) as bar:
         out = quantisation_cost(art, ics, args.steps, on_chunk=bar.update)
     cli.write_json(json_out, out, indent=1)
@@ -325,7 +306,7 @@ def _main(argv: Sequence[str] | None) -> int:
     json_out = cli.check_json_option(args.json)
     if args.quantisation:
         return _quantisation(args, json_out)
-    ics = _ics(args)
+    ics = episode_ics(args)
     options = _options(args, json_out)
     table = cli.text_output(json_out)
     from .harness import run_sil

@@ -28,13 +28,13 @@ from csched.runtime.can import BusConfig, SchedulerNode, interface_names, make_c
 
 from .compare import Agreement, ReferenceNet, compare_episode, reference_episodes
 from .config import MODES, FirmwareConfig
+from .episode_flags import add_episode_flags, episode_ics
 from .faults import parse_faults
 from .node import NodeConfig, run_plant, serve_scheduler
 from .records import EpisodeRecord
 from .report import episode_summary
 
 PROG = "csched-node"
-MAX_STEPS = 100_000
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -71,15 +71,7 @@ def _parser() -> argparse.ArgumentParser:
         help="scheduler: print the statistics so far as a JSON line on stderr every S seconds "
         "(default 10)",
     )
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--ics", type=Path, help="plant: initial conditions CSV")
-    src.add_argument(
-        "--n",
-        type=cli.int_in(1, c.BENCHMARK_N),
-        default=50,
-        help=f"plant: the first N benchmark ICs (default 50, at most {c.BENCHMARK_N})",
-    )
-    p.add_argument("--steps", type=cli.int_in(1, MAX_STEPS), help="plant: periods per episode")
+    add_episode_flags(p, "plant: ")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="plant: default lockstep")
     p.add_argument(
         "--reply-timeout",
@@ -151,7 +143,7 @@ def _plant(args: argparse.Namespace, json_out: str | Path | None) -> int:
         safe_index=safe,
         steps=args.steps or plant.episode_steps,
     )
-    ics = c.load_ics(args.ics) if args.ics is not None else c.benchmark_ics()[: args.n]
+    ics = episode_ics(args)
     config = NodeConfig(
         bus=_bus(args),
         policy="" if source is None else str(args.bundle),
