@@ -193,6 +193,8 @@ def _main(argv: Sequence[str] | None) -> int:
             backend = make_backend(args.backend, artifact, **options)
             res = _run(args, loop, backend, ics, artifact)
     except Terminated as exc:
+        if sys.stderr.isatty():  # a progress bar the signal cut short may still hold the line
+            print(file=sys.stderr)
         print(f"{PROG}: {exc}", file=sys.stderr)
         return exc.exit_status
     out = _report(res, backend.name, args)
