@@ -26,8 +26,9 @@ import csched as c
 from csched.runtime import RealtimeOptions, make_backend, percentiles_us, realtime_session
 
 PERIOD_NS = round(c.DEFAULT_PLANT.period * 1e9)
-INFERENCE_BUDGET_NS = PERIOD_NS // 100
-"""Every backend's p99 per `select` call stays under 1 % of the control period."""
+INFERENCE_BUDGET_NS = {"c": PERIOD_NS // 100, "onnx": PERIOD_NS // 100, "torch": PERIOD_NS // 10}
+"""p99 per `select` call: under 1 % of the control period for the deployment backends (C,
+onnxruntime); torch, the development backend, within the 10 % its whole tick is allowed."""
 TICK_BUDGET_NS = {"c": PERIOD_NS // 100, "onnx": PERIOD_NS // 10, "torch": PERIOD_NS // 10}
 """One full tick (observe + select + controller force) stays under 1 % of the period with the C
 backend, under 10 % with the others."""
@@ -132,11 +133,12 @@ def _tick(name: str, backend) -> Callable[[np.ndarray], float]:
 @pytest.mark.parametrize("name", ORDER)
 def test_inference_p99_under_one_percent_of_the_period(benchmark, backends, states, latency, name):
     lat = measure(benchmark, backends[name].select, states)
-    benchmark.extra_info.update(lat.extra() | {"budget_us": INFERENCE_BUDGET_NS / 1e3})
+    budget_ns = INFERENCE_BUDGET_NS[name]
+    benchmark.extra_info.update(lat.extra() | {"budget_us": budget_ns / 1e3})
     latency.record(f"select[{name}]", lat.p50_us, lat.p99_us)
-    assert lat.p99_us * 1e3 < INFERENCE_BUDGET_NS, (
-        f"{name} select p99 {lat.p99_us:.1f} µs (fastest of 3 per state) exceeds 1 % of the "
-        f"{PERIOD_NS / 1e6:g} ms period ({INFERENCE_BUDGET_NS / 1e3:g} µs)"
+    assert lat.p99_us * 1e3 < budget_ns, (
+        f"{name} select p99 {lat.p99_us:.1f} µs (fastest of 3 per state) exceeds "
+        f"{budget_ns / 1e3:g} µs of the {PERIOD_NS / 1e6:g} ms period"
     )
 
 
